@@ -20,7 +20,10 @@ Layout (``format = "shakerlab.run"``, ``format_version = 1``)::
         /0001, /0002, ...     one group per iteration (1 = the initial drive);
                               attrs: complete (True once the group is whole), timestamp,
                               indicators (JSON: per-channel and per-DOF error indicators)
-            /drive            history group: the drive played
+            /drive            history group: the drive played (legs)
+            /drive_space      history group: the same drive in the iteration coordinates
+                              (poses in the DOF space; optional), so that a resumed run
+                              continues from it exactly, not through the forward kinematics
             /response         history group: the rig's response
     /verification             attrs: indicators (JSON), converged, reason, timestamp
         /drive, /response     the final drive and its verification play
@@ -71,6 +74,7 @@ class IterationRecord:
     response: Any       #: TimeHistory
     indicators: dict[str, Any]
     timestamp: str
+    drive_space: Any = None   #: TimeHistory in the iteration coordinates, when written
 
 
 class RunFile:
@@ -136,7 +140,8 @@ class RunFile:
             frf.to_hdf5_group(g.create_group("frf"))
             fh.attrs["status"] = "identified"
 
-    def append_iteration(self, index: int, drive: Any, response: Any, indicators: dict[str, Any]) -> None:
+    def append_iteration(self, index: int, drive: Any, response: Any, indicators: dict[str, Any],
+                         *, drive_space: Any = None) -> None:
         """Write iteration ``index`` (1-based); later iterations (from an abandoned run) are dropped."""
         with self.update() as fh:
             its = fh["iterations"]
@@ -145,6 +150,8 @@ class RunFile:
                     del its[key]
             g = its.create_group(f"{index:04d}")
             write_history(g, "drive", drive)
+            if drive_space is not None:
+                write_history(g, "drive_space", drive_space)
             write_history(g, "response", response)
             g.attrs["indicators"] = json.dumps(indicators, default=json_default)
             g.attrs["timestamp"] = _now()
@@ -245,7 +252,8 @@ class RunFile:
                 raise RunFileError(f"{self.path}: holds no complete iteration {index}")
             g = fh[key]
             return IterationRecord(index, read_history(g["drive"]), read_history(g["response"]),
-                                   json.loads(g.attrs["indicators"]), str(g.attrs["timestamp"]))
+                                   json.loads(g.attrs["indicators"]), str(g.attrs["timestamp"]),
+                                   read_history(g["drive_space"]) if "drive_space" in g else None)
 
     def verification(self) -> IterationRecord | None:
         with self._read() as fh:

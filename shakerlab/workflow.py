@@ -216,7 +216,8 @@ def iterate(session: Session, run: RunFile, rep: Replication, *, resume: bool = 
         done = run.iteration_indices()
         if done:
             last = run.iteration(done[-1])
-            rep.resume(last.drive, iteration=last.index, response=last.response)
+            drive = last.drive_space if last.drive_space is not None else last.drive
+            rep.resume(drive, iteration=last.index, response=last.response)
             if last.indicators.get("status") not in (None, "", "None"):
                 raise ReplicationError(
                     f"{run.path}: iteration {last.index} already ended the run ({last.indicators['status']}); "
@@ -226,7 +227,8 @@ def iterate(session: Session, run: RunFile, rep: Replication, *, resume: bool = 
     for result in rep.iterate():
         sens, dof = channel_and_dof_indicators(rep, result.response)
         record = {**result.to_dict(), "channels": indicator_rows(sens), "dofs": indicator_rows(dof)}
-        run.append_iteration(result.iteration, result.drive, result.response, record)
+        run.append_iteration(result.iteration, result.drive, result.response, record,
+                             drive_space=result.drive_space)
         session.progress.iteration(result)
         yield result
 

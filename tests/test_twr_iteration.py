@@ -12,7 +12,8 @@ from shakerlab.twr.excitation import band_limited_noise
 
 from shakerlab import rig as rigfile
 from shakerlab.errors import ReplicationError
-from shakerlab.kinematics import DOF_NAMES
+from shakerlab.kinematics import DOF_NAMES, jacobian
+from shakerlab.sensors import dof_matrix
 from shakerlab.signals import Channel, TimeHistory, resample
 
 RIG = rigfile.load()
@@ -105,7 +106,7 @@ def test_periodic_target_is_exact_after_one_play() -> None:
     x = x / x.std(axis=0) * LEVELS * 0.2
     target = TimeHistory(x, FS, list(DOF_NAMES))
     plant = LinearPlant(RIG).open()
-    rep = Replication(RIG, plant, target, **_quiet(
+    rep = Replication(RIG, plant, target, **_quiet(space="sensor",
         periodic=True, pad=4.0, gain=1.0, stop=StopCriteria(tolerance=1e-9, max_iterations=1)))
     f = np.fft.rfftfreq(n, 1 / FS)
     rep.use_model(plant.frf(f[1:]))        # the exact FRF on the target's own lines
@@ -126,6 +127,31 @@ def test_dof_space_converges_through_the_inverse_kinematics() -> None:
     assert rep.fine_model.input_names == DOF_NAMES
 
 
+def test_dof_space_is_identified_leg_by_leg_and_mapped_through_the_kinematics() -> None:
+    plant = CountingPlant(RIG).open()
+    CountingPlant.plays = 0
+    rep = Replication(RIG, plant, _target(32768), **_quiet(space="dof"))
+    ident = rep.identify()
+    # the excitation drove the legs (the identification's own records are leg records)
+    assert all(d.names == RIG.drive_names for d in ident.drives)
+    assert CountingPlant.plays == len(ident.drives) * len(ident.steps)
+    assert ident.frf.input_names == RIG.drive_names and ident.frf.output_names == RIG.response_names
+    frf = rep.model
+    assert frf is not None and frf.input_names == DOF_NAMES and frf.output_names == DOF_NAMES
+    # H_dof = D H_legs J: the sensor-to-DOF transform (eq. 3.1) after the plant's exact
+    # leg FRF after the kinematic Jacobian at home
+    f = frf.frequencies
+    band = (f >= 0.5) & (f <= 30.0)
+    want = np.einsum("ds,fsl,lp->fdp", dof_matrix(RIG), plant.frf(f).data, jacobian(RIG, np.zeros(6)))
+    rel = np.linalg.norm(frf.data - want, axis=(1, 2)) / np.linalg.norm(want, axis=(1, 2))
+    assert np.max(rel[band]) < 1e-3, np.max(rel[band])
+    # and that is the rigid-body physics: a pose's acceleration is -(2 pi f)^2 times the
+    # pose (times the servo response) on the diagonal, the translations at 1-3 Hz
+    low = (f >= 1.0) & (f <= 3.0)
+    diag = np.abs(np.einsum("fii->fi", want[low]))
+    assert np.allclose(diag[:, :3] / (2 * np.pi * f[low, None]) ** 2, 1.0, atol=0.15)
+
+
 def test_resume_continues_where_it_stopped() -> None:
     plant = LinearPlant(RIG, noise=1e-4, seed=3).open()
     opts = _quiet(gain=0.6, model_update=None, stop=StopCriteria(tolerance=1e-9, max_iterations=3))
@@ -135,7 +161,7 @@ def test_resume_continues_where_it_stopped() -> None:
     assert [r.iteration for r in first] == [1, 2, 3]
     again = Replication(RIG, plant, _target(16384), **opts)
     again.use_model(ident)
-    again.resume(first[1].drive, iteration=2, response=first[1].response)
+    again.resume(first[1].drive_space, iteration=2, response=first[1].response)
     third = next(again.iterate())
     assert third.iteration == 3
     np.testing.assert_allclose(third.drive.data, first[2].drive.data, atol=1e-12)
@@ -254,7 +280,7 @@ def test_invalid_options_are_refused() -> None:
         next(Replication(RIG, plant, target).iterate())
     with pytest.raises(ReplicationError, match="channels"):
         Replication(RIG, plant, target).use_model(
-            FRF(np.zeros((3, 6, 6)), [1, 2, 3], list(DOF_NAMES), list(DOF_NAMES)))
+            FRF(np.zeros((3, 6, 6)), [1, 2, 3], list(DOF_NAMES), list(RIG.response_names)))
 
 
 def test_too_short_pad_names_the_pad_that_works() -> None:
@@ -267,7 +293,7 @@ def test_too_short_pad_names_the_pad_that_works() -> None:
 
 def test_identification_estimates_the_plant_frf() -> None:
     plant = LinearPlant(RIG).open()
-    rep = Replication(RIG, plant, _target(16384), **_quiet())
+    rep = Replication(RIG, plant, _target(16384), **_quiet(space="sensor"))
     ident = rep.identify()
     frf = ident.frf
     assert frf.input_names == RIG.drive_names and frf.output_names == RIG.response_names
@@ -288,7 +314,7 @@ def test_noise_identification_and_h1() -> None:
     from shakerlab.twr import IdentificationOptions
 
     plant = LinearPlant(RIG, noise=1e-3, seed=1).open()
-    rep = Replication(RIG, plant, _target(16384), **_quiet(
+    rep = Replication(RIG, plant, _target(16384), **_quiet(space="sensor",
         gain=1.0, identification=IdentificationOptions(kind="noise", duration=120.0, nperseg=8192),
         stop=StopCriteria(tolerance=1e-9, max_iterations=3)))
     ident = rep.identify()

@@ -1,4 +1,4 @@
-"""The headline on the simulated Leuven hexapod (500 kg rigid payload): condition IX.
+"""The headline on the simulated Leuven hexapod (500 kg rigid payload): conditions IX and XVIII.
 
 The full three-condition result is in ``shakerlab bench`` (:func:`shakerlab.twr.bench.bench_twr`).
 """
@@ -56,5 +56,16 @@ def test_model_update_cuts_iterations_on_the_nonlinear_rig(target_ix) -> None:
     with_update = to_tolerance()
     without = to_tolerance(model_update=None)
     assert with_update <= 6
-    # the secant update saves plays (5 against 7 when this was written)
+    # the secant update saves plays (5 against 6 when this was written)
     assert without > with_update, (with_update, without)
+
+
+def test_xviii_small_yaw_reached_in_dof_space_within_6_iterations() -> None:
+    # the paved-road record: yaw, pitch and x are small beside z (thesis Table 3.2), the
+    # directions the thesis lost (Table 7.1: energy ratio 1.79 lateral, 5.17 longitudinal)
+    target = synth.synthesize("XVIII")
+    rep, _, results = _run(target, fatigue=False, comfort=False)
+    assert rep.options.space == "dof"
+    assert len(results) <= 6
+    ind = results[-1].indicators
+    assert np.all(ind.rms_ratio <= 0.05), ind.table("XVIII")

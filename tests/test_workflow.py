@@ -125,6 +125,8 @@ def test_sigkill_during_iteration_3_then_resume_keeps_earlier_iterations(tmp_pat
     run = RunFile(run_path)
     assert run.iteration_indices() == [1, 2]
     before = {k: (digest(run.iteration(k).drive), digest(run.iteration(k).response)) for k in (1, 2)}
+    # the iteration-space drive is kept too, so the resume does not go through the forward kinematics
+    assert run.iteration(2).drive_space.names == ("x", "y", "z", "roll", "pitch", "yaw")
     assert run.verification() is None
     code = main(["iterate", "--resume", str(run_path), "--tolerance", "1e-6", "--max-iterations", "4"])
     assert code == 1   # a tolerance of 1e-6 is not reached: not converged, with the reason

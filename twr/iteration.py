@@ -180,10 +180,13 @@ class ReplicationOptions:
 
     Attributes:
         space: ``"sensor"`` (leg drives -> the rig's sensors, classic TWR) or ``"dof"``
-            (platform poses through the inverse kinematics -> rigid-body accelerations).
-            On the simulated hexapod the sensor space converges faster: its
-            non-linearities (seal friction, valve flow) act leg by leg, so a model in leg
-            coordinates tracks them better than the near-diagonal DOF model does.
+            (platform poses through the inverse kinematics -> rigid-body accelerations,
+            the default). Either way the rig is identified leg by leg (independent leg
+            excitation, where the non-linearities act; :meth:`Replication.identify`);
+            the DOF space then iterates with each DOF's error normalised by that DOF's
+            target RMS, so that a small DOF (the yaw of a paved-road record) is not lost
+            under the large ones (thesis ch. 7.1.4). On the simulated hexapod it reaches
+            XVIII in 5 iterations where the sensor space stalls near 0.12 (yaw).
         band: replication band, Hz; every indicator is computed in it.
         correction_band: the lines (Hz) corrected at full weight; default
             ``(band[0] / 3, band[1] + 1)``: a little wider than the band, because the
@@ -220,7 +223,7 @@ class ReplicationOptions:
         psd_bands, fatigue, comfort, wohler_exponent: indicator options.
     """
 
-    space: str = "sensor"
+    space: str = "dof"
     band: tuple[float, float] = DEFAULT_BAND
     correction_band: tuple[float, float] | None = None
     transition: tuple[float, float] = (0.05, 1.0)
@@ -304,7 +307,9 @@ class Identification:
     """Outcome of :meth:`Replication.identify`.
 
     Attributes:
-        frf: the final FRF in iteration coordinates (inputs = drive space, outputs = response space).
+        frf: the final FRF as identified, legs -> the rig's sensors, with its coherences
+            and variances (in any iteration space; :attr:`Replication.model` holds it in
+            the iteration coordinates).
         steps: the FRF of every identification step.
         relative_change: band-total relative change of each step against the previous
             (the first is against the nominal model).
@@ -812,13 +817,17 @@ class Replication:
         return self.space.prior(f)
 
     def use_model(self, model: FRF | Identification) -> None:
-        """Replicate with ``model`` (an identification, or an FRF in iteration coordinates).
+        """Replicate with ``model`` (an identification, or an FRF in iteration coordinates; a
+        leg-space FRF, legs -> the rig's sensors, is mapped with :meth:`Space.from_legs`).
 
         The FRF is interpolated onto the record's lines as a residual to the rig file's
         nominal model (so that the ``f^2`` growth and the gravity coupling are not
         interpolated linearly), then inverted with the channel weights.
         """
         frf = model.frf if isinstance(model, Identification) else model
+        if (self.space.kind != "sensor" and frf.input_names == self.rig.drive_names
+                and frf.output_names == self.rig.response_names):
+            frf = self.space.from_legs(frf)
         if frf.input_names != self.space.drive_names or frf.output_names != self.space.response_names:
             raise ReplicationError(
                 f"model channels (inputs {list(frf.input_names)}, outputs {list(frf.output_names)}) are "
@@ -884,12 +893,26 @@ class Replication:
     def identify(self) -> Identification:
         """Identify the rig's FRF in iteration coordinates at the targets' operating level.
 
+        The identification runs in leg coordinates whatever the iteration space (drives
+        ``leg1..leg6``, responses the rig's sensors), and the FRF is then mapped with
+        :meth:`Space.from_legs` (the returned identification keeps the leg-space FRF, with
+        its coherences and variances): legs excited independently give a well-conditioned
+        input at every line, while independent pose excitations move all legs together
+        and let the seal friction of the large DOFs swamp the small ones (identifying in
+        DOF coordinates made the first correction diverge on the simulated hexapod).
+
         Each step designs an excitation whose drives have the spectra the targets need
         through the current model (the nominal model first), independent between drives
         (orthogonal multisines or noise), scaled so that the predicted response RMS
         equals the targets' (times ``level``) and down to the envelope margin; plays it;
         estimates the FRF. The result becomes the replication model.
         """
+        if self.space.kind != "sensor":
+            in_legs = Replication(self.rig, self.backend, self.target,
+                                  options=replace(self.options, space="sensor"))
+            ident = in_legs.identify()
+            self.use_model(ident)
+            return ident
         io = self.options.identification
         self._ensure_armed()
         steps: list[FRF] = []

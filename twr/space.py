@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+from shakerlab.twr.frf import FRF
 
 from shakerlab.errors import ReplicationError
 from shakerlab.kinematics import DOF_NAMES, DOF_UNITS, forward, home_lengths, inverse, jacobian
@@ -125,6 +126,27 @@ class Space:
         if source == "sensor":
             return np.asarray(data, dtype=float) @ dof_matrix(self.rig).T
         return np.asarray(data, dtype=float) @ sensor_matrix(self.rig).T
+
+    def from_legs(self, frf: FRF) -> FRF:
+        """An FRF of the leg space (``leg1..leg6`` m -> the rig's sensors) in this space's coordinates.
+
+        For the DOF space ``H_dof(f) = D H(f) J``: ``J`` the kinematic Jacobian at home
+        (leg extension per unit pose), ``D`` the sensor-to-DOF transform. It is the
+        small-signal map of the DOF drives around home, which is where the rig is
+        identified. Coherences and variances are dropped (they do not map).
+
+        Raises:
+            ReplicationError: ``frf`` is not legs -> the rig's sensors.
+        """
+        if frf.input_names != self.rig.drive_names or frf.output_names != self.rig.response_names:
+            raise ReplicationError(
+                f"FRF inputs {list(frf.input_names)} / outputs {list(frf.output_names)} are not the "
+                f"rig's legs {list(self.rig.drive_names)} / sensors {list(self.rig.response_names)}")
+        if self.kind == "sensor":
+            return frf
+        h = np.einsum("ds,fsl,lp->fdp", dof_matrix(self.rig), frf.data, jacobian(self.rig, np.zeros(6)))
+        return FRF(h, frf.frequencies, DOF_NAMES, DOF_NAMES, input_units=DOF_UNITS,
+                   output_units=DOF_ACCEL_UNITS, metadata={**frf.metadata, "mapped_from": "leg space"})
 
     # prior model -------------------------------------------------------------
     def prior(self, frequencies: FloatArray) -> ComplexArray:

@@ -65,7 +65,7 @@ def _add_iteration_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tolerance", type=float, default=0.05, help="true RMS error ratio to reach per channel (0.05)")
     p.add_argument("--max-iterations", type=int, default=6, help="plays after identification (6)")
     p.add_argument("--space", choices=("dof", "sensor"), default=None,
-                   help="iteration coordinates (default: the engine's, sensor space: legs -> sensors)")
+                   help="iteration coordinates (default: the engine's, dof: poses -> rigid-body accelerations)")
     p.add_argument("--band", nargs=2, type=float, metavar=("LOW", "HIGH"), default=None,
                    help="replication band, Hz (default 0.3 40)")
     p.add_argument("--resample", action="store_true", help="resample a target whose rate is not the rig's")
