@@ -64,8 +64,11 @@ def bench_evaluation(quick: bool = False) -> dict[str, Any]:
             "value": 100 * zl.vdv_attenuation, "unit": "%",
             "goal": f"thesis T5.2 {100 * lin.vdv_attenuation:.0f} %"}
         worst = max(t.replication.get("rms_error_ratio", {"-": float("nan")}).values())
-        out[f"{t.label} replication worst true RMS error ratio"] = {
-            "value": worst, "unit": "", "goal": "<= 0.05", "ok": worst <= 0.05}
+        key = f"{t.label} replication worst true RMS error ratio"
+        if quick:                    # two iterations of 20 s: a smoke run, not the accuracy
+            out[key] = {"value": worst, "unit": "", "goal": "<= 0.05 in the full run (quick: 2 iterations)"}
+        else:
+            out[key] = {"value": worst, "unit": "", "goal": "<= 0.05", "ok": worst <= 0.05}
     for label, why in ev.failures.items():
         out[f"{label} replication"] = {"value": "not replicated", "unit": "", "goal": why[:80],
                                        "ok": False}
