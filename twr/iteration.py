@@ -180,13 +180,14 @@ class ReplicationOptions:
 
     Attributes:
         space: ``"sensor"`` (leg drives -> the rig's sensors, classic TWR) or ``"dof"``
-            (platform poses through the inverse kinematics -> rigid-body accelerations,
-            the default). Either way the rig is identified leg by leg (independent leg
-            excitation, where the non-linearities act; :meth:`Replication.identify`);
-            the DOF space then iterates with each DOF's error normalised by that DOF's
-            target RMS, so that a small DOF (the yaw of a paved-road record) is not lost
-            under the large ones (thesis ch. 7.1.4). On the simulated hexapod it reaches
-            XVIII in 5 iterations where the sensor space stalls near 0.12 (yaw).
+            (platform poses through the exact inverse kinematics at every pose ->
+            rigid-body accelerations, the default). Either way the rig is identified
+            leg by leg (:meth:`Replication.identify`), so both iterate with the same
+            FRF. Measured on the simulated hexapod (``shakerlab bench --only twr``): the
+            DOF space reaches condition XVIII, whose yaw, pitch and x are small beside
+            z, in 5 iterations (worst DOF yaw 0.047); the sensor space stalls near 0.12
+            (yaw) after 6, and still does ~2x worse at a quarter of the amplitude, so
+            the kinematics' curvature alone does not explain the difference.
         band: replication band, Hz; every indicator is computed in it.
         correction_band: the lines (Hz) corrected at full weight; default
             ``(band[0] / 3, band[1] + 1)``: a little wider than the band, because the
@@ -896,10 +897,10 @@ class Replication:
         The identification runs in leg coordinates whatever the iteration space (drives
         ``leg1..leg6``, responses the rig's sensors), and the FRF is then mapped with
         :meth:`Space.from_legs` (the returned identification keeps the leg-space FRF, with
-        its coherences and variances): legs excited independently give a well-conditioned
-        input at every line, while independent pose excitations move all legs together
-        and let the seal friction of the large DOFs swamp the small ones (identifying in
-        DOF coordinates made the first correction diverge on the simulated hexapod).
+        its coherences and variances). Independent pose excitations, the alternative,
+        gave on the simulated hexapod an FRF that changed by 94 % between the two
+        identification steps (22 % leg by leg) and a first correction that diverged
+        (condition XVIII worst DOF 1.6 -> 7.7).
 
         Each step designs an excitation whose drives have the spectra the targets need
         through the current model (the nominal model first), independent between drives
