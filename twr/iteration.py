@@ -826,9 +826,8 @@ class Replication:
         interpolated linearly), then inverted with the channel weights.
         """
         frf = model.frf if isinstance(model, Identification) else model
-        if (self.space.kind != "sensor" and frf.input_names == self.rig.drive_names
-                and frf.output_names == self.rig.response_names):
-            frf = self.space.from_legs(frf)
+        if frf.input_names == self.rig.drive_names and frf.output_names == self.rig.response_names:
+            frf = self.space.from_legs(frf)       # unchanged in the sensor space
         if frf.input_names != self.space.drive_names or frf.output_names != self.space.response_names:
             raise ReplicationError(
                 f"model channels (inputs {list(frf.input_names)}, outputs {list(frf.output_names)}) are "
