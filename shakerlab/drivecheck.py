@@ -85,3 +85,57 @@ def check_drive(rig: Rig, drive: TimeHistory) -> DriveCheck:
     """Header checks (raising :class:`DriveMismatchError`) and the envelope report."""
     sp = drive_setpoints(rig, drive)
     return DriveCheck(sp, envelope_report(rig, sp))
+
+
+#: The share of the supply pressure the accumulator may lose while the legs draw more
+#: than the pump delivers (assumed: below 90 % of supply pressure the valves no longer
+#: pass the flow the drive was computed with, and the inner loops lose their gain).
+ALLOWED_SUPPLY_SAG = 0.10
+#: Adiabatic exponent of the accumulator's nitrogen (thesis ch. 4.1, eq. 4.2).
+_NITROGEN_KAPPA = 1.4
+
+
+@dataclass(frozen=True)
+class FlowReport:
+    """Supply flow of a drive: what the legs draw against what the pump and accumulator give.
+
+    Attributes:
+        flow: ``(n,)`` m^3/s drawn from the supply (piston area x velocity when a leg
+            extends, annulus area x speed when it retracts, summed over the legs).
+        deficit: ``(n,)`` m^3 the accumulator has given up (flow above the pump's,
+            integrated, refilled at the pump's surplus).
+        usable: m^3 the accumulator can give above ``1 - ALLOWED_SUPPLY_SAG`` of supply pressure.
+        sample_rate: Hz.
+    """
+
+    flow: NDArray[np.float64]
+    deficit: NDArray[np.float64]
+    usable: float
+    sample_rate: float
+
+    @property
+    def ok(self) -> bool:
+        return bool(np.max(self.deficit, initial=0.0) <= self.usable)
+
+    def violations(self) -> list[str]:
+        if self.ok:
+            return []
+        k = int(np.argmax(self.deficit))
+        first = int(np.flatnonzero(self.deficit > self.usable)[0])
+        return [f"supply flow: the legs draw up to {np.max(self.flow) * 6e4:.0f} l/min and would empty the "
+                f"accumulator's usable {self.usable * 1e3:.2f} l by {(self.deficit[k] - self.usable) * 1e3:.2f} l "
+                f"at t={k / self.sample_rate:.4f} s (first at t={first / self.sample_rate:.4f} s)"]
+
+
+def supply_flow(rig: Rig, setpoints: NDArray[np.float64]) -> FlowReport:
+    """The :class:`FlowReport` of ``(n, 6)`` leg setpoints (m from mid-stroke)."""
+    fs = rig.sample_rate
+    vel = np.gradient(setpoints, 1.0 / fs, axis=0) if len(setpoints) > 1 else np.zeros_like(setpoints)
+    cyl, hyd = rig.cylinder, rig.hydraulics
+    flow = np.sum(np.where(vel > 0, cyl.piston_area * vel, -cyl.annulus_area * vel), axis=1)
+    # Lindley's recursion d_k = max(0, d_{k-1} + (Q_k - Q_pump) dt): the accumulator refills
+    # at the pump's surplus but never beyond full, d_k = S_k - min(0, min_{j<=k} S_j)
+    cum = np.cumsum((flow - hyd.pump_flow) / fs)
+    deficit = cum - np.minimum(np.minimum.accumulate(cum), 0.0)
+    usable = hyd.accumulator_volume * ((1.0 / (1.0 - ALLOWED_SUPPLY_SAG)) ** (1.0 / _NITROGEN_KAPPA) - 1.0)
+    return FlowReport(flow=flow, deficit=deficit, usable=float(usable), sample_rate=float(fs))

@@ -255,6 +255,14 @@ class RunFile:
                                    json.loads(g.attrs["indicators"]), str(g.attrs["timestamp"]),
                                    read_history(g["drive_space"]) if "drive_space" in g else None)
 
+    def iteration_indicators(self, index: int) -> dict[str, Any]:
+        """The indicator record of complete iteration ``index`` alone (no drive or response read)."""
+        with self._read() as fh:
+            key = f"iterations/{index:04d}"
+            if key not in fh or not bool(fh[key].attrs.get("complete", False)):
+                raise RunFileError(f"{self.path}: holds no complete iteration {index}")
+            return dict(json.loads(fh[key].attrs["indicators"]))
+
     def verification(self) -> IterationRecord | None:
         with self._read() as fh:
             if "verification" not in fh:

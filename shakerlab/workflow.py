@@ -154,8 +154,14 @@ def channel_and_dof_indicators(rep: Replication, response: TimeHistory) -> tuple
     return indicators(sens_t, sens_r, **kw), indicators(dof_t, dof_r, **kw)
 
 
-def indicator_rows(ind: Indicators) -> list[dict[str, Any]]:
-    """The per-channel objects of the replicate JSON."""
+def floors(rep: Replication) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The measurement floor of the rig's sensor channels and of the DOFs (None if not measured)."""
+    return rep.floor_of(rep.rig.response_names, "sensor"), rep.floor_of(DOF_NAMES, "dof")
+
+
+def indicator_rows(ind: Indicators, floor: np.ndarray | None = None,
+                   tolerance: np.ndarray | None = None) -> list[dict[str, Any]]:
+    """The per-channel objects of the replicate JSON (with the floor and the tolerance applied)."""
     rows = []
     for j, name in enumerate(ind.names):
         row: dict[str, Any] = {
@@ -168,6 +174,10 @@ def indicator_rows(ind: Indicators) -> list[dict[str, Any]]:
             "target_rms": float(ind.target_rms[j]),
             "response_rms": float(ind.response_rms[j]),
         }
+        if floor is not None:
+            row["floor"] = float(floor[j])
+        if tolerance is not None:
+            row["tolerance"] = float(tolerance[j])
         if ind.weighted_rms is not None and ind.vdv is not None and ind.weightings is not None:
             row.update(weighting=ind.weightings[j],
                        weighted_rms_target=float(ind.weighted_rms[0][j]),
@@ -224,9 +234,13 @@ def iterate(session: Session, run: RunFile, rep: Replication, *, resume: bool = 
                     "nothing to resume"
                 )
     session.progress.stage("iteration")
+    fl_s, fl_d = floors(rep)
+    stop = rep.options.stop
+    tol_s, tol_d = stop.tolerances(fl_s, len(rep.rig.response_names)), stop.tolerances(fl_d, 6)
     for result in rep.iterate():
         sens, dof = channel_and_dof_indicators(rep, result.response)
-        record = {**result.to_dict(), "channels": indicator_rows(sens), "dofs": indicator_rows(dof)}
+        record = {**result.to_dict(), "channels": indicator_rows(sens, fl_s, tol_s),
+                  "dofs": indicator_rows(dof, fl_d, tol_d)}
         run.append_iteration(result.iteration, result.drive, result.response, record,
                              drive_space=result.drive_space)
         session.progress.iteration(result)
@@ -247,6 +261,7 @@ class Outcome:
     drive_path: Path | None = None
     report_path: Path | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    history: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -255,7 +270,25 @@ class Outcome:
             "channels": self.channels, "dofs": self.dofs, "run_file": str(self.run_path),
             "drive_file": str(self.drive_path) if self.drive_path else None,
             "report": str(self.report_path) if self.report_path else None, "timings_s": self.timings,
+            "history": self.history,
         }
+
+
+def history_rows(run: RunFile) -> list[dict[str, Any]]:
+    """One object per play in the run file: the worst DOF or channel of the target's kind,
+    relative to its tolerance too, and the gain the engine used (the shape of convergence)."""
+    rows = []
+    for k in run.iteration_indices():
+        rec = run.iteration_indicators(k)
+        group = rec.get("dofs") or rec.get("channels") or []
+        if not group:
+            continue
+        worst = max(group, key=lambda r: r["rms_error_ratio"])
+        rows.append({"iteration": int(k), "worst_rms_error_ratio": float(worst["rms_error_ratio"]),
+                     "worst_name": str(worst["name"]), "gain": float(rec.get("gain_scale", 1.0)),
+                     "worst_over_tolerance": float(max(r["rms_error_ratio"] / r.get("tolerance", 1.0)
+                                                       for r in group)) if "tolerance" in group[0] else None})
+    return rows
 
 
 def verify(session: Session, run: RunFile, rep: Replication, last: IterationResult | None) -> Outcome:
@@ -270,22 +303,33 @@ def verify(session: Session, run: RunFile, rep: Replication, last: IterationResu
     drive = best.with_data(np.asarray(best.data, dtype=np.float32).astype(np.float64))
     response = rep.backend.play(drive)
     sens, dof = channel_and_dof_indicators(rep, response)
-    tol = rep.options.stop.tolerance
-    converged = bool(np.all(dof.rms_ratio <= tol) and np.all(sens.rms_ratio <= tol))
+    stop = rep.options.stop
+    tol = stop.tolerance
+    fl_s, fl_d = floors(rep)
+    tol_s, tol_d = stop.tolerances(fl_s, len(sens.names)), stop.tolerances(fl_d, len(dof.names))
+    converged = bool(np.all(dof.rms_ratio <= tol_d) and np.all(sens.rms_ratio <= tol_s))
+    floored = [n for n, t in zip(list(dof.names) + list(sens.names), list(tol_d) + list(tol_s), strict=True)
+               if t > tol]
+    rule = (f"{tol:g}, or {stop.floor_factor:g} x the measurement floor where that is larger"
+            + (f" ({', '.join(floored)})" if floored else "")) if fl_d is not None else f"{tol:g}"
     if converged:
-        reason = f"converged: every channel and DOF within {tol:g} (true RMS error ratio)"
+        reason = f"converged: every channel and DOF within {rule} (true RMS error ratio)"
     else:
-        status = last.status if last is not None else "no iterations"
-        pairs = list(zip(list(dof.rms_ratio) + list(sens.rms_ratio), list(dof.names) + list(sens.names), strict=True))
-        value, name = max(pairs)
-        reason = (f"not converged (engine stop: {status}): worst {name} at {value:.4f} > {tol:g} "
-                  "(true RMS error ratio; every DOF and every sensor channel must be within)")
-    record = {"best_iteration": rep.best_iteration, "channels": indicator_rows(sens), "dofs": indicator_rows(dof),
+        status = (last.status or rep.finished or "stopped") if last is not None else "no iterations"
+        pairs = list(zip(list(dof.rms_ratio / tol_d) + list(sens.rms_ratio / tol_s),
+                         list(dof.rms_ratio) + list(sens.rms_ratio), list(tol_d) + list(tol_s),
+                         list(dof.names) + list(sens.names), strict=True))
+        _, value, limit, name = max(pairs)
+        reason = (f"not converged (engine stop: {status}): worst {name} at {value:.4f} > {limit:.4g} "
+                  f"(true RMS error ratio; every DOF and every sensor channel must be within {rule})")
+    record = {"best_iteration": rep.best_iteration, "channels": indicator_rows(sens, fl_s, tol_s),
+              "dofs": indicator_rows(dof, fl_d, tol_d),
               "indicators": (sens if rep.target_kind == "sensor" else dof).to_dict()}
     run.write_verification(drive, response, record, converged=converged, reason=reason)
     iterations = last.iteration if last is not None else 0
-    return Outcome(converged, reason, iterations, rep.best_iteration, indicator_rows(sens), indicator_rows(dof),
-                   rep.options.band, tol, run.path)
+    return Outcome(converged, reason, iterations, rep.best_iteration, indicator_rows(sens, fl_s, tol_s),
+                   indicator_rows(dof, fl_d, tol_d), rep.options.band, tol, run.path,
+                   history=history_rows(run))
 
 
 def replicate(session: Session, run_path: Path, *, settings: dict[str, Any] | None = None) -> Outcome:

@@ -18,6 +18,8 @@ from shakerlab.drivers.base import RigInterface
 from shakerlab.simulator.core import Simulator
 from shakerlab.simulator.model import S_PS
 
+from shakerlab.errors import SignalError
+
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
     from shakerlab.signals import Channel
@@ -36,13 +38,23 @@ class SimulatorBackend(RigInterface):
         payload: None for the rig file's rigid payload, or a registered suspended payload.
         seed: sensor-noise seed.
         substeps: RK4 steps per controller tick (see :class:`Simulator`).
+        noise: ``"repeat"`` (every play starts with the noise seeded by ``seed``, so a
+            drive always gives the same response: replays of drive files are exact) or
+            ``"fresh"`` (every play has a new noise realisation, seeded by ``seed`` and the
+            play's number, as on a real rig: what an engine measures its floor with).
     """
 
     name = "sim"
 
-    def __init__(self, rig: Rig, *, payload: str | None = None, seed: int = 0, substeps: int = 1) -> None:
+    def __init__(self, rig: Rig, *, payload: str | None = None, seed: int = 0, substeps: int = 1,
+                 noise: str = "repeat") -> None:
         super().__init__(rig)
+        if noise not in ("repeat", "fresh"):
+            raise SignalError(f"simulator noise {noise!r} is not 'repeat' or 'fresh'")
         self.simulator = Simulator(rig, payload=payload, seed=seed, substeps=substeps)
+        self.noise = noise
+        self.seed = int(seed)
+        self.plays = 0
         self._last = np.zeros(6)
         self._samples = 0
 
@@ -99,8 +111,12 @@ class SimulatorBackend(RigInterface):
 
     # ------------------------------------------------------------- playing
     def _start_stream(self) -> None:
-        """Every play starts from home at rest with the noise re-seeded, so that a drive
-        played with the same seed gives the same response whatever was played before."""
+        """Every play starts from home at rest with the noise re-seeded: by ``seed`` alone
+        (``noise="repeat"``: a drive played with the same seed gives the same response
+        whatever was played before) or by ``seed`` and the play's number (``"fresh"``)."""
+        self.plays += 1
+        if self.noise == "fresh":
+            self.simulator.seed = int(np.random.SeedSequence([self.seed, self.plays]).generate_state(1)[0])
         self.simulator.reset()
         self.simulator.set_valves_active(True)
 

@@ -48,6 +48,7 @@ __all__ = [
     "multiple_coherence",
     "multisine",
     "ordinary_coherence",
+    "period_noise",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -361,3 +362,41 @@ def multisine(
     return FRF(h, freqs, input_names, output_names, input_units=input_units,
                output_units=output_units, coherence=coh, noise_variance=noise,
                distortion_variance=distortion, metadata=meta)
+
+
+def period_noise(
+    outputs: Sequence[object],
+    *,
+    sample_rate: float,
+    period: int,
+    start: int,
+    n_periods: int,
+    band: tuple[float, float],
+) -> FloatArray:
+    """RMS of the noise of one period of every output in ``band`` (Hz), ``(n_out,)``.
+
+    The records are steady periodic experiments (a multisine set): every period is the
+    same drive played again, so what differs between the periods of one experiment is
+    noise (sensor noise and whatever of the rig does not repeat), not the non-linear
+    distortion, which is periodic too. Per DFT bin the variance over the periods is
+    averaged over the experiments and summed over the bins of ``band``: the noise RMS
+    a record of the outputs carries in that band (thesis eq. 7.3's band). Needs
+    ``n_periods >= 2``.
+    """
+    if n_periods < 2:
+        raise SignalError("the period noise needs at least 2 periods per experiment")
+    f = np.fft.rfftfreq(period, 1.0 / sample_rate)
+    sel = (f >= band[0]) & (f <= band[1]) & (f > 0)
+    stop = start + n_periods * period
+    total: FloatArray | None = None
+    for k, y in enumerate(outputs):
+        ya = _as_array(_data(y), f"output record {k}")
+        if ya.shape[0] < stop:
+            raise SignalError(f"experiment {k}: {ya.shape[0]} samples, {stop} needed")
+        seg = np.fft.rfft(ya[start:stop].reshape(n_periods, period, -1), axis=1)[:, sel, :]
+        var = (np.abs(seg - seg.mean(axis=0)) ** 2).sum(axis=0) / (n_periods - 1)   # (bins, n_out)
+        total = var if total is None else total + var
+    assert total is not None
+    mean = total / len(outputs)
+    # a one-sided bin of magnitude |c| of a period-point DFT carries the power 2 |c|^2 / N^2
+    return np.asarray(np.sqrt(2.0 * mean.sum(axis=0)) / period, dtype=np.float64)

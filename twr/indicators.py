@@ -361,6 +361,11 @@ class StopCriteria:
             counts as diverging (the engine then halves the gain and restarts from
             the best drive); ``max_divergences`` such events in a row stop it.
         max_divergences: see ``divergence``.
+        floor_factor: a channel whose measurement floor (the repeatability of a play, see
+            :class:`~shakerlab.twr.iteration.NoiseFloor`) is above ``tolerance /
+            floor_factor`` is judged against ``floor_factor`` times its floor instead: no
+            engine can bring a channel closer to its target than the noise of one play.
+            0 judges every channel against ``tolerance`` alone.
     """
 
     tolerance: float = 0.05
@@ -369,24 +374,37 @@ class StopCriteria:
     min_improvement: float = 0.02
     divergence: float = 1.2
     max_divergences: int = 2
+    floor_factor: float = 1.5
 
     def __post_init__(self) -> None:
         if not (self.tolerance > 0 and self.max_iterations >= 1 and self.patience >= 1
                 and 0 <= self.min_improvement < 1 and self.divergence > 1
-                and self.max_divergences >= 1):
+                and self.max_divergences >= 1 and self.floor_factor >= 0):
             raise SignalError(f"invalid stop criteria {self!r}")
+
+    def tolerances(self, floor: ArrayLike | None, n: int) -> FloatArray:
+        """``(n,)`` per-channel tolerance: ``tolerance``, or ``floor_factor`` x the floor where larger."""
+        tol = np.full(n, float(self.tolerance))
+        if floor is None:
+            return tol
+        return np.maximum(tol, self.floor_factor * np.asarray(floor, dtype=float))
 
 
 def stop_reason(
-    history: Sequence[Indicators], criteria: StopCriteria, consecutive_divergences: int = 0
+    history: Sequence[Indicators], criteria: StopCriteria, consecutive_divergences: int = 0,
+    tolerances: ArrayLike | None = None,
 ) -> str | None:
     """Why to stop after the iterations in ``history`` (oldest first), or None to go on.
 
-    Returns ``"converged"``, ``"max_iterations"``, ``"diverged"`` or ``"stalled"``.
+    ``tolerances`` (per channel, :meth:`StopCriteria.tolerances`) replaces the single
+    ``criteria.tolerance`` when given. Returns ``"converged"``, ``"max_iterations"``,
+    ``"diverged"`` or ``"stalled"``.
     """
     if not history:
         return None
-    if history[-1].within(criteria.tolerance):
+    last = history[-1]
+    tol = criteria.tolerance if tolerances is None else np.asarray(tolerances, dtype=float)
+    if bool(np.all(last.rms_ratio <= tol)):
         return "converged"
     if consecutive_divergences >= criteria.max_divergences:
         return "diverged"

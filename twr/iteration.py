@@ -91,6 +91,7 @@ if TYPE_CHECKING:
 __all__ = [
     "Identification",
     "IdentificationOptions",
+    "NoiseFloor",
     "IterationResult",
     "Replication",
     "ReplicationOptions",
@@ -105,6 +106,11 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 Gain = float | Sequence[float] | Callable[[FloatArray], ArrayLike]
+
+#: Envelope usage (largest share of stroke, velocity or acceleration) the identification
+#: excitation may reach even when the target's own drive uses less: below this the
+#: excitation would be too small to rise above the sensors' noise at the band edges.
+MIN_IDENTIFICATION_USAGE = 0.2
 
 
 # --------------------------------------------------------------------------- options
@@ -138,8 +144,19 @@ class IdentificationOptions:
             columns resonate, so the first excitation reaches the operating level only
             roughly; the second, shaped through the identified FRF, does (on the
             simulated hexapod it halves the first iterations' errors for XVIII).
-        level: excitation level relative to the targets' (1: the rig responds at the
-            targets' RMS, the operating level).
+        level: excitation level relative to the target's operating level (1), as
+            ``level_rule`` measures it.
+        level_rule: what "the target's operating level" means. ``"velocity"`` (default):
+            the legs move as fast as the target's drive makes them move (the RMS leg
+            velocity over the six legs through the current model). The seal friction is
+            what makes a servo-hydraulic rig non-linear, and it acts on leg velocity: a
+            model identified with slower legs sees the friction as damping that the
+            target's drive, with its legs sliding, does not meet, and over-damps the
+            oil-column modes. ``"response"``: the rig's responses reach the targets' RMS
+            (geometric mean over the channels); for a target whose small DOFs are much
+            smaller than its dominant one, the independent excitation makes the small
+            DOFs respond far above their targets and this rule then drives the legs far
+            slower than the target does.
         floor: lowest amplitude used for shaping, relative to each channel's band mean
             (the target PSD is floored at ``floor**2`` times its band mean), so that no
             line is left to be identified from the rig's non-linear distortions alone.
@@ -162,6 +179,7 @@ class IdentificationOptions:
     floor: float = 0.2
     envelope_margin: float = 0.9
     seed: int = 0
+    level_rule: str = "velocity"
 
     def __post_init__(self) -> None:
         _check(self.kind in ("multisine", "noise"), f"identification kind {self.kind!r} is not 'multisine' or 'noise'")
@@ -172,6 +190,8 @@ class IdentificationOptions:
         _check(self.estimator in ("H1", "Hv"), f"estimator {self.estimator!r} is not 'H1' or 'Hv'")
         _check(self.level > 0 and 0 <= self.floor < 1 and 0 < self.envelope_margin <= 1,
                "identification level > 0, 0 <= floor < 1, 0 < envelope_margin <= 1 required")
+        _check(self.level_rule in ("velocity", "response"),
+               f"identification level_rule {self.level_rule!r} is not 'velocity' or 'response'")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -304,6 +324,41 @@ class ReplicationOptions:
 
 # --------------------------------------------------------------------------- results
 @dataclass(frozen=True)
+class NoiseFloor:
+    """What one play of a drive does not repeat: the noise RMS of each channel in the band.
+
+    Measured in the identification: its multisine periods are the same drive played
+    again and again, so the scatter between the periods of one experiment is the noise
+    (sensors, and whatever of the rig does not repeat), without the non-linear
+    distortion, which repeats with the drive. A channel's *floor* is this RMS over the
+    target's RMS in the band: the true RMS error ratio that two plays of one drive
+    differ by, per play; no engine can get a channel closer to its target.
+
+    Attributes:
+        sensor: ``(n_sensors,)`` noise RMS of the rig's sensor channels (their units).
+        dof: ``(6,)`` noise RMS of the DOF accelerations (m/s^2, rad/s^2).
+        band: the band, Hz.
+    """
+
+    sensor: tuple[float, ...]
+    dof: tuple[float, ...]
+    band: tuple[float, float]
+
+    def of(self, names: Sequence[str], kind: str) -> FloatArray:
+        """Noise RMS of channels ``names`` of ``kind`` (``"sensor"`` or ``"dof"``), rig order known."""
+        values = self.sensor if kind == "sensor" else self.dof
+        return np.asarray(values, dtype=float)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"sensor_rms": list(self.sensor), "dof_rms": list(self.dof), "band_hz": list(self.band)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> NoiseFloor:
+        return cls(tuple(float(v) for v in data["sensor_rms"]), tuple(float(v) for v in data["dof_rms"]),
+                   (float(data["band_hz"][0]), float(data["band_hz"][1])))
+
+
+@dataclass(frozen=True)
 class Identification:
     """Outcome of :meth:`Replication.identify`.
 
@@ -319,6 +374,7 @@ class Identification:
         drives, responses: the played records of the last step (legs, sensors).
         play_time, compute_time: wall time, s.
         played_duration: total played time of all steps, s.
+        noise: the noise of one play, measured in the last step (None for noise excitation).
     """
 
     frf: FRF
@@ -330,9 +386,11 @@ class Identification:
     play_time: float
     compute_time: float
     played_duration: float
+    noise: NoiseFloor | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
+            "noise": self.noise.to_dict() if self.noise is not None else None,
             "steps": len(self.steps), "relative_change": list(self.relative_change),
             "level": list(self.level), "play_time_s": self.play_time,
             "compute_time_s": self.compute_time, "played_duration_s": self.played_duration,
@@ -627,6 +685,7 @@ class Replication:
         self._layout()
         self._prepare_target()
         self.model: FRF | None = None
+        self.noise: NoiseFloor | None = None       # the noise of one play (identification)
         self._h: ComplexArray | None = None        # fine-grid model (n_lines, n_resp, n_drive)
         self._hinv: ComplexArray | None = None
         self._drive: FloatArray | None = None      # next drive record, iteration space
@@ -787,13 +846,14 @@ class Replication:
         assert self.play_window is not None
         return drive[idx] * self.play_window[:, None]
 
-    def _check_envelope(self, legs: FloatArray, what: str) -> None:
+    def _envelope_messages(self, legs: FloatArray) -> list[str]:
+        """What in leg extensions ``legs`` (the played record) exceeds the rig file's envelope or
+        supply flow, one phrase per limit, times in the target's time; empty when within."""
+        from shakerlab.drivecheck import supply_flow
+
         env = self.rig.envelope
         report = check_extensions(legs, self.fs, half_stroke=env.half_stroke,
                                   max_velocity=env.max_velocity, max_acceleration=env.max_acceleration)
-        if report.ok:
-            self.backend.check_envelope(legs, what=what)
-            return
         msgs = []
         for label, unit, arr, limit in (
             ("stroke", "m", report.stroke_excess, env.half_stroke),
@@ -811,11 +871,65 @@ class Replication:
                 f"{arr[k, leg]:.4g} {unit} ({100 * arr[k, leg] / lim:.0f} %) at t = {t_target:.3f} s "
                 f"of the target ({count} samples over the limit)"
             )
+        flow = supply_flow(self.rig, legs)
+        if not flow.ok:
+            worst = int(np.argmax(flow.deficit))
+            msgs.append(
+                f"the supply: the legs would draw up to {np.max(flow.flow) * 6e4:.0f} l/min against the pump's "
+                f"{self.rig.hydraulics.pump_flow * 6e4:.0f} l/min and empty the accumulator's usable "
+                f"{flow.usable * 1e3:.2f} l by {(flow.deficit[worst] - flow.usable) * 1e3:.2f} l at "
+                f"t = {(worst - self.n_pad) / self.fs:.3f} s of the target")
+        return msgs
+
+    def _check_envelope(self, legs: FloatArray, what: str) -> None:
+        msgs = self._envelope_messages(legs)
+        if not msgs:
+            self.backend.check_envelope(legs, what=what)
+            return
         raise ReplicationError(f"{what}: the target is beyond the rig's reach: " + "; ".join(msgs))
+
+    def reachability(self) -> str | None:
+        """Why the rig cannot replicate the target, from the rig file's nominal model; None if it can.
+
+        The drive the target needs through the nominal model (:meth:`Space.prior`:
+        kinematics and the servo lag at the nominal bandwidth, full gain) is checked
+        against stroke, velocity, acceleration and supply flow: what can be told before
+        anything moves. :meth:`identify` refuses an unreachable target with this reason.
+        """
+        opts = self.options
+        hinv = pseudo_inverse(self._model_on(None, self.line_frequencies), rcond=opts.rcond,
+                              tikhonov=opts.tikhonov, output_weights=self.weights, window=self.window)
+        zero = np.zeros((self.n_record, len(self.space.drive_names)))
+        drive = correct_drive(zero, self._desired, hinv, self.lines, taper=self.taper, rest=self._rest)
+        msgs = self._envelope_messages(self.space.legs(self._played(drive)))
+        if not msgs:
+            return None
+        return (f"the target is beyond the rig's reach (nominal model of {self.rig.name}, before "
+                "identification): " + "; ".join(msgs))
 
     # ------------------------------------------------------------------ model
     def _prior_on(self, f: FloatArray) -> ComplexArray:
         return self.space.prior(f)
+
+    @property
+    def floor(self) -> FloatArray | None:
+        """Measurement floor per target channel (noise RMS of one play over the target's RMS in
+        the band, :class:`NoiseFloor`), or None when no noise was measured."""
+        return None if self.noise is None else self.floor_of(self._target_names, self.target_kind)
+
+    def floor_of(self, names: Sequence[str], kind: str) -> FloatArray | None:
+        """The floor of channels ``names`` of ``kind`` (``"sensor"``, ``"dof"``: all of that kind, in
+        the rig's order), against the target converted to that kind."""
+        if self.noise is None:
+            return None
+        t = band_limit(self.space.convert(self._target_data, self.target_kind, kind), self.fs, self.options.band)
+        rms = np.sqrt(np.mean(t**2, axis=0))
+        return self.noise.of(names, kind) / np.maximum(rms, np.finfo(float).tiny)
+
+    @property
+    def tolerances(self) -> FloatArray:
+        """Per target channel: the tolerance the stop criterion applies (floor-aware)."""
+        return self.options.stop.tolerances(self.floor, len(self._target_names))
 
     def use_model(self, model: FRF | Identification) -> None:
         """Replicate with ``model`` (an identification, or an FRF in iteration coordinates; a
@@ -826,6 +940,8 @@ class Replication:
         interpolated linearly), then inverted with the channel weights.
         """
         frf = model.frf if isinstance(model, Identification) else model
+        if isinstance(model, Identification):
+            self.noise = model.noise
         if frf.input_names == self.rig.drive_names and frf.output_names == self.rig.response_names:
             frf = self.space.from_legs(frf)       # unchanged in the sensor space
         if frf.input_names != self.space.drive_names or frf.output_names != self.space.response_names:
@@ -907,6 +1023,9 @@ class Replication:
         equals the targets' (times ``level``) and down to the envelope margin; plays it;
         estimates the FRF. The result becomes the replication model.
         """
+        reason = self.reachability()
+        if reason is not None:
+            raise ReplicationError(reason)
         if self.space.kind != "sensor":
             in_legs = Replication(self.rig, self.backend, self.target,
                                   options=replace(self.options, space="sensor"))
@@ -947,13 +1066,30 @@ class Replication:
             previous = frf
         assert previous is not None
         t0 = time.perf_counter()
-        self.use_model(previous)
-        compute_time += time.perf_counter() - t0
-        return Identification(
+        noise = self._noise_floor(resp_space, design)
+        ident = Identification(
             frf=previous, steps=tuple(steps), relative_change=tuple(changes), level=tuple(levels),
             drives=tuple(drives), responses=tuple(responses), play_time=play_time,
-            compute_time=compute_time, played_duration=played,
+            compute_time=0.0, played_duration=played, noise=noise,
         )
+        self.use_model(ident)
+        return replace(ident, compute_time=compute_time + time.perf_counter() - t0)
+
+    def _noise_floor(self, resp_space: list[FloatArray], design: Any) -> NoiseFloor | None:
+        """The noise of one play from the multisine periods of the last step (None for noise)."""
+        from shakerlab.twr.estimate import period_noise
+
+        from shakerlab.sensors import dof_matrix
+
+        if design is None or design.n_periods < 2:
+            return None
+        kw = dict(sample_rate=self.fs, period=design.period, start=design.start, n_periods=design.n_periods,
+                  band=self.options.band)
+        sensor = period_noise(resp_space, **kw)
+        d = dof_matrix(self.rig)
+        dof = period_noise([r @ d.T for r in resp_space], **kw)
+        return NoiseFloor(tuple(map(float, sensor)), tuple(map(float, dof)),
+                          (float(self.options.band[0]), float(self.options.band[1])))
 
     def _design_excitation(
         self, previous: FRF | None, step: int
@@ -979,6 +1115,9 @@ class Replication:
             hl = self._model_on(previous, design.frequencies)
             y = np.einsum("loi,rmli->rmlo", hl, design.spectra)
             pred = np.sqrt(np.mean(2.0 * np.sum(np.abs(y) ** 2, axis=2), axis=(0, 1))) / design.period
+            wl = (2 * np.pi * design.frequencies) ** 2
+            v_design = float(np.sum(np.mean(2.0 * np.sum(wl[None, None, :, None] * np.abs(design.spectra) ** 2,
+                                                         axis=2), axis=(0, 1)))) / design.period**2
             raw = list(design.signals())
         else:
             n = int(round(io.duration * self.fs))
@@ -993,19 +1132,38 @@ class Replication:
             xs = np.fft.rfft(x, axis=0)[sel]
             y = np.einsum("loi,li->lo", hl, xs)
             pred = np.sqrt(2.0 * np.sum(np.abs(y) ** 2, axis=0)) / n
+            v_design = float(np.sum(np.gradient(x, 1.0 / self.fs, axis=0) ** 2)) / n
             design = None
             raw = [x]
-        ratio = self.target_rms / np.maximum(pred, 1e-300)
-        scale = float(np.exp(np.mean(np.log(ratio)))) * io.level
-        # down to the envelope margin, never up
+        if io.level_rule == "velocity":
+            # the legs move as fast as the target's drive makes them move (leg velocity RMS
+            # over the six legs): the seal friction is linearised where the target lives
+            s_dd = np.einsum("fio,fop,fjp->fij", hinv, s_tt, hinv.conj())
+            w2 = (2 * np.pi * f_psd) ** 2
+            v_target = float(np.sum(w2[:, None] * np.einsum("fii->fi", s_dd).real) * (f_psd[1] - f_psd[0]))
+            scale = float(np.sqrt(v_target / max(v_design, 1e-300))) * io.level
+        else:
+            ratio = self.target_rms / np.maximum(pred, 1e-300)
+            scale = float(np.exp(np.mean(np.log(ratio)))) * io.level
+        # down to the envelope margin, never up; and never further into the envelope than the
+        # target's own drive goes (through this model): the rig is identified where the
+        # target takes it, not near end stops, flow limits or kinematic extremes it never meets
+        margin = io.envelope_margin
+        if io.level_rule == "velocity":
+            zero = np.zeros((self.n_record, len(self.space.drive_names)))
+            t_inv = pseudo_inverse(self._model_on(previous, self.line_frequencies), rcond=self.options.rcond,
+                                   output_weights=self.weights, window=self.window)
+            t_drive = correct_drive(zero, self._desired, t_inv, self.lines, taper=self.taper, rest=self._rest)
+            u_target = self._envelope_usage(self.space.legs(self._played(t_drive)))
+            margin = min(margin, max(u_target, MIN_IDENTIFICATION_USAGE))
         level = 1.0
         records: list[tuple[FloatArray, FloatArray]] = []
         for _ in range(8):
             records = [(self.space.legs(scale * level * r), scale * level * r) for r in raw]
             usage = max(self._envelope_usage(legs) for legs, _ in records)
-            if usage <= io.envelope_margin:
+            if usage <= margin:
                 break
-            level *= 0.97 * io.envelope_margin / usage
+            level *= 0.97 * margin / usage
         else:
             raise ReplicationError("identification excitation cannot be brought inside the envelope")
         for legs, _ in records:
@@ -1231,18 +1389,20 @@ class Replication:
         else:
             base, error = drive, self._last_error
         scale = self._gain_scale
+        last = ""
         for _ in range(6):
             new = correct_drive(base, error, self._hinv, self.lines,
                                 gain=self._gain * scale * self._line_scale[:, None],
                                 taper=self.taper, rest=self._rest)
             try:
                 self._check_envelope(self.space.legs(self._played(new)), "corrected drive")
-            except (ReplicationError, ShakerlabError):
+            except (ReplicationError, ShakerlabError) as exc:
+                last = str(exc)
                 scale *= 0.5
                 continue
             self._gain_scale = scale
             return new
-        raise ReplicationError("every correction of the drive leaves the rig's envelope "
+        raise ReplicationError(f"every correction of the drive leaves the rig's envelope ({last}) "
                                "(even at 1/64 of the gain)")
 
     def iterate(self) -> Iterator[IterationResult]:
@@ -1277,7 +1437,7 @@ class Replication:
             t2 = time.perf_counter()
             ind, best = self._absorb(drive, response)
             ind_time = time.perf_counter() - t2
-            status = stop_reason(self._history, self.options.stop, self._divergences)
+            status = stop_reason(self._history, self.options.stop, self._divergences, self.tolerances)
             if status is None and self.options.stop.max_iterations <= self._iteration:
                 status = "max_iterations"
             result = IterationResult(
@@ -1292,7 +1452,12 @@ class Replication:
                 return
             yield result
             t0 = time.perf_counter()
-            self._drive = self._next_drive(drive)
+            try:
+                self._drive = self._next_drive(drive)
+            except ReplicationError as exc:
+                # the best drive stands: no correction of it fits the rig's envelope
+                self._finished = f"envelope: {exc}"
+                return
             self._correction_time = time.perf_counter() - t0
 
     def run(self) -> list[IterationResult]:
@@ -1305,6 +1470,12 @@ class Replication:
         if self._best is None:
             raise ReplicationError("no iteration has been played yet")
         return self._leg_history(self.space.legs(self._played(self._best[2])))
+
+    @property
+    def finished(self) -> str | None:
+        """Why :meth:`iterate` stopped (the last result's status, or why no correction could be
+        played after it), None while it runs."""
+        return self._finished
 
     @property
     def best_iteration(self) -> int:

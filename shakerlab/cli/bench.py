@@ -19,6 +19,7 @@ BENCHMARKS: dict[str, str] = {
     "kinematics": "shakerlab.benchmark:bench_kinematics",
     "simulator": "shakerlab.simulator.bench:bench_simulator",
     "twr": "shakerlab.twr.bench:bench_twr",
+    "robustness": "shakerlab.twr.robustness:bench_robustness",
     "drivers": "shakerlab.drivers.bench:bench_drivers",
     "evaluation": "shakerlab.evaluation.bench:bench_evaluation",
 }
