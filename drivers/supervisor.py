@@ -6,7 +6,12 @@ owns its backend through one. What the supervisor adds to the backend's own chec
 (channels, rate, units, NaN, envelope -- :meth:`RigInterface.validate_drive`):
 
 header
-    a drive whose metadata names another rig (``rig`` key) is refused.
+    a drive whose header names another rig, or the same rig name with another rig file
+    (``rig`` and ``rig_sha256`` of :mod:`shakerlab.io.header`, which every drive file
+    shakerlab writes carries), is refused in one line naming both rigs
+    (:func:`check_drive_header`, RPC Pro's header re-check); ``shakerlab play`` applies it
+    on every backend before the backend is opened. A drive without a rig header (made
+    by another tool) is played on the strength of the other checks.
 envelope margin
     velocity and acceleration limits are scaled by ``envelope_margin`` (<= 1).
 prediction
@@ -52,6 +57,7 @@ from shakerlab.drivers.ramps import ramp_from_home, ramp_home, taper_window
 from shakerlab.kinematics import check_extensions
 
 if TYPE_CHECKING:
+    from shakerlab.rig import Rig
     from shakerlab.signals import TimeHistory
 
 FloatArray = NDArray[np.float64]
@@ -189,10 +195,8 @@ class SupervisedRig(RigInterface):
             raise DriveRejectedError(f"{what} leaves the rig envelope: " + "; ".join(report.violations()))
 
     def check_header(self, drive: TimeHistory) -> None:
-        """Refuse a drive whose header names another rig."""
-        other = drive.metadata.get("rig")
-        if other and other != self.rig.name:
-            raise DriveRejectedError(f"drive was made for rig {other!r}, this is {self.rig.name!r}")
+        """Refuse a drive whose header names another rig or rig file (:func:`check_drive_header`)."""
+        check_drive_header(self.rig, drive)
 
     def _limits(self) -> dict[str, Any]:
         env = self.rig.envelope
@@ -353,6 +357,30 @@ class SupervisedRig(RigInterface):
             if not self._estop_requested:
                 self._secure()
             raise
+
+
+def check_drive_header(rig: Rig, drive: TimeHistory, name: str = "drive") -> None:
+    """Refuse ``drive`` when its header names another rig or another rig file than ``rig``'s.
+
+    The header's ``rig`` (the rig's name) and ``rig_sha256`` (the fingerprint of its rig
+    file, :func:`shakerlab.io.header.rig_fingerprint`) must both match where present.
+
+    Raises:
+        DriveRejectedError: one line naming the drive (``name``), the rig it was made for
+            and this rig (name, rig-file fingerprint, file).
+    """
+    from shakerlab.io.header import rig_fingerprint
+
+    md = drive.metadata
+    made_name, made_hash = md.get("rig", ""), md.get("rig_sha256", "")
+    if not made_name and not made_hash:
+        return
+    mine = rig_fingerprint(rig)
+    if (made_name and made_name != rig.name) or (made_hash and made_hash != mine):
+        made = f"rig {made_name or '(unnamed)'!r}" + (f" (rig file sha256 {made_hash[:12]})" if made_hash else "")
+        raise DriveRejectedError(
+            f"{name} was made for {made}, not for this rig {rig.name!r} (rig file sha256 {mine[:12]}, "
+            f"{rig.source}); replicate the target on this rig to get a drive for it")
 
 
 def _backend_payload(inner: RigInterface) -> str | None:

@@ -4,13 +4,61 @@ Every error shakerlab raises on purpose derives from :class:`ShakerlabError`; th
 classes also subclass the matching built-in (``ValueError``, ``TimeoutError``, ...)
 so that generic handlers keep working. The CLI turns any ``ShakerlabError`` into one
 line on stderr and a non-zero exit.
+
+An error that one option of the call would fix carries it as a :class:`Fix` (the
+keyword argument and its value), so that every interface says it in its own words: the
+API message reads ``(resample it, or pass resample=True)``, the CLI's
+``(resample it, or pass --resample)`` (:meth:`ShakerlabError.explain`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Fix:
+    """The keyword argument (API option) that fixes an error.
+
+    Attributes:
+        option: the keyword, e.g. ``"resample"`` (a :class:`~shakerlab.twr.iteration.ReplicationOptions` field).
+        value: the value that fixes it (``True`` for a switch).
+        alternative: what else fixes it, in plain words (``"resample it"``), or ``""``.
+    """
+
+    option: str
+    value: object = True
+    alternative: str = ""
+
+    def words(self, spell: Callable[[str, object], str | None] | None = None) -> str:
+        """``"<alternative>, or pass <option>"``; ``spell(option, value)`` gives an interface's
+        own spelling of the option (None: the API's ``option=value``)."""
+        how = spell(self.option, self.value) if spell is not None else None
+        how = how or f"{self.option}={self.value!r}"
+        return f"{self.alternative}, or pass {how}" if self.alternative else f"pass {how}"
+
 
 class ShakerlabError(Exception):
-    """Root of every error raised by shakerlab."""
+    """Root of every error raised by shakerlab.
+
+    Args:
+        args: the message (as for :class:`Exception`).
+        fix: the option that fixes the error, when one does; ``str(error)`` names it in
+            the API's words.
+    """
+
+    def __init__(self, *args: object, fix: Fix | None = None) -> None:
+        super().__init__(*args)
+        self.fix = fix
+
+    def __str__(self) -> str:
+        return self.explain()
+
+    def explain(self, spell: Callable[[str, object], str | None] | None = None) -> str:
+        """The message, with the fix spelled by ``spell`` (see :meth:`Fix.words`)."""
+        text = super().__str__()
+        return text if self.fix is None else f"{text} ({self.fix.words(spell)})"
 
 
 class RigFileError(ShakerlabError, ValueError):

@@ -49,6 +49,10 @@ response band-limited alike to the replication band (which also removes gravity'
 
 Every file is written to a temporary file beside it and renamed; ``index.html`` is
 written last, so an interrupted report never references a missing figure.
+
+:func:`write_comparison_report` writes the same kind of page for one response against
+its target (``shakerlab compare --report``): the indicator tables, the comfort table,
+the PSD and time-overlay figures.
 """
 
 from __future__ import annotations
@@ -77,7 +81,7 @@ if TYPE_CHECKING:
     from shakerlab.runfile import IterationRecord
     from shakerlab.signals import TimeHistory
 
-__all__ = ["DEFAULT_BAND", "DEFAULT_TOLERANCE", "write_report"]
+__all__ = ["DEFAULT_BAND", "DEFAULT_TOLERANCE", "write_comparison_report", "write_report"]
 
 FloatArray = NDArray[np.float64]
 
@@ -142,6 +146,7 @@ class _Run:
     band_source: str
     tolerance: float
     notes: list[str] = field(default_factory=list)
+    final_name: str = "verification"   #: what the final record is called in captions
 
     @property
     def final_record(self) -> IterationRecord | None:
@@ -152,7 +157,7 @@ class _Run:
     @property
     def final_label(self) -> str:
         if self.verification is not None:
-            return "verification"
+            return self.final_name
         return f"iteration {self.iterations[-1].index}" if self.iterations else ""
 
 
@@ -233,6 +238,66 @@ def write_report(run_path: str | os.PathLike[str], out_dir: str | os.PathLike[st
     page = _html_page(run, channels, dofs, err, frf, comfort, figures)
     index = out / "index.html"
     _atomic_write(index, page.encode("utf-8"))
+    return index
+
+
+def write_comparison_report(comparison: Any, out_dir: str | os.PathLike[str], *, rig: Any | None = None,
+                            target_name: str = "target", response_name: str = "response",
+                            tolerance: float | None = None, window: float = 4.0, dpi: int = 90) -> Path:
+    """Write the HTML page of a :class:`shakerlab.compare.Comparison`; returns ``index.html``.
+
+    Args:
+        comparison: the compared target and response and their indicators.
+        out_dir: folder for ``index.html``, ``psd_channels.png`` (``psd_dofs.png``) and
+            ``time_overlay.png`` (created if needed).
+        rig: the rig that gave the DOFs, if any.
+        target_name, response_name: the files compared, as named on the page.
+        tolerance: colours the true RMS error ratio (default :data:`DEFAULT_TOLERANCE`).
+    """
+    from shakerlab.runfile import IterationRecord
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    data = comparison.to_dict()
+    record = IterationRecord(0, None, comparison.response, {"channels": data["channels"], "dofs": data["dofs"]}, "")
+    run = _Run(Path(response_name), {}, {}, rig, comparison.target, None, [], record, comparison.band,
+               "compare", tolerance if tolerance is not None else DEFAULT_TOLERANCE, final_name="compared")
+    channels = _channel_spectra(run)
+    dofs = _dof_spectra(run, channels) if comparison.kind != "dof" else None
+    figures = {
+        "psd_channels": _save(out, "psd_channels.png", _fig_psd(run, channels, dpi), dpi,
+                              "Power spectral density per channel", _psd_caption(run, channels)),
+        "psd_dofs": None if dofs is None else _save(
+            out, "psd_dofs.png", _fig_psd(run, dofs, dpi), dpi, "Power spectral density per DOF",
+            _psd_caption(run, dofs) + " DOFs from the sensor transform."),
+        "time": _save(out, "time_overlay.png", _fig_time(run, channels, window, dpi), dpi,
+                      "Time-domain overlay", _time_caption(run, channels, window)),
+    }
+    start, n = comparison.span
+    header = [("target", target_name), ("response", response_name),
+              ("rig", rig.name if rig is not None else "–"),
+              ("band", _band_text(comparison.band)),
+              ("compared", f"{n} samples at {comparison.target.sample_rate:g} Hz "
+                           f"({n / comparison.target.sample_rate:.4g} s) from sample {start} of the response"),
+              ("software version", __version__)]
+    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+             f"<title>shakerlab comparison – {html.escape(response_name)}</title>",
+             f"<style>{_CSS}</style></head><body>",
+             f"<h1>Comparison: {html.escape(response_name)} against {html.escape(target_name)}</h1>",
+             _kv_table(header), "<h2>Error indicators</h2>",
+             f'<p class="note">Band {html.escape(_band_text(run.band))}; green: true RMS error ratio within '
+             f"{run.tolerance:g}, red: above it.</p>"]
+    for title, group, labels in (("Per channel", "channels", None), ("Per DOF", "dofs", _DOF_LABELS)):
+        rows = data[group]
+        if rows:
+            entries = {r["name"]: {k: v for k, v in r.items() if k != "name"} for r in rows}
+            parts += [f"<h3>{title}</h3>", _metrics_table(entries, run.tolerance, labels)]
+    parts += ["<h2>Comfort values (target against response)</h2>", _comfort_html(_comfort_table(run, dofs)),
+              "<h2>Spectra</h2>", _figure_html(figures["psd_channels"]), _figure_html(figures["psd_dofs"]),
+              "<h2>Time domain</h2>", _figure_html(figures["time"]),
+              f'<p class="note">Generated by shakerlab {html.escape(__version__)}.</p></body></html>']
+    index = out / "index.html"
+    _atomic_write(index, "\n".join(p for p in parts if p).encode("utf-8"))
     return index
 
 

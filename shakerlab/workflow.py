@@ -20,8 +20,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from shakerlab.compare import indicator_rows
 from shakerlab.errors import ReplicationError
-from shakerlab.kinematics import DOF_NAMES
 from shakerlab.runfile import RunFile, RunFileError
 
 if TYPE_CHECKING:
@@ -137,44 +137,71 @@ def options_from_dict(data: dict[str, Any]) -> ReplicationOptions:
 
 # --------------------------------------------------------------------------- indicators
 def channel_and_dof_indicators(rep: Replication, response: TimeHistory) -> tuple[Indicators, Indicators]:
-    """Indicators of a played response per sensor channel and per DOF (the replication band)."""
-    from shakerlab.sensors import dof_from_sensors, sensors_from_dof
-    from shakerlab.twr.indicators import indicators
+    """Indicators of a played response per sensor channel and per DOF (the replication band):
+    :func:`shakerlab.compare.compare` of the target and the response's span."""
+    from shakerlab.compare import compare
 
     opts = rep.options
-    kw = dict(band=opts.band, psd_bands=opts.psd_bands, fatigue=opts.fatigue, comfort=opts.comfort,
-              wohler_exponent=opts.wohler_exponent)
-    span = rep.response_in_target_channels(response)
-    if rep.target_kind == "sensor":
-        sens_t, sens_r = rep.target.select(rep.rig.response_names), span
-        dof_t, dof_r = dof_from_sensors(rep.rig, sens_t), dof_from_sensors(rep.rig, sens_r)
-    else:
-        dof_t, dof_r = rep.target.select(DOF_NAMES), span
-        sens_t, sens_r = sensors_from_dof(rep.rig, dof_t), sensors_from_dof(rep.rig, dof_r)
-    return indicators(sens_t, sens_r, **kw), indicators(dof_t, dof_r, **kw)
+    c = compare(rep.target, rep.response_in_target_channels(response), rig=rep.rig, band=opts.band,
+                psd_bands=opts.psd_bands, fatigue=opts.fatigue, comfort=opts.comfort,
+                wohler_exponent=opts.wohler_exponent)
+    assert c.dofs is not None   # a replication target is in the rig's sensor or DOF channels
+    return c.channels, c.dofs
 
 
-def indicator_rows(ind: Indicators) -> list[dict[str, Any]]:
-    """The per-channel objects of the replicate JSON."""
-    rows = []
-    for j, name in enumerate(ind.names):
-        row: dict[str, Any] = {
-            "name": name,
-            "unit": ind.units[j],
-            "rms_error_ratio": float(ind.rms_ratio[j]),
-            "energy_error_ratio": float(ind.energy_ratio[j]),
-            "rms_response_ratio": float(ind.response_rms_ratio[j]),
-            "response_energy_ratio": float(ind.response_energy_ratio[j]),
-            "target_rms": float(ind.target_rms[j]),
-            "response_rms": float(ind.response_rms[j]),
-        }
-        if ind.weighted_rms is not None and ind.vdv is not None and ind.weightings is not None:
-            row.update(weighting=ind.weightings[j],
-                       weighted_rms_target=float(ind.weighted_rms[0][j]),
-                       weighted_rms_response=float(ind.weighted_rms[1][j]),
-                       vdv_target=float(ind.vdv[0][j]), vdv_response=float(ind.vdv[1][j]))
-        rows.append(row)
-    return rows
+# --------------------------------------------------------------------------- validation
+#: level at which :func:`check_reach` judges a target on the rig file's nominal model: the
+#: nominal model is not the rig, so a target is refused before identification only when
+#: even this share of it is beyond reach (closer calls are the identified model's)
+REACH_CHECK_LEVEL = 0.8
+
+
+def check_reach(rep: Replication) -> None:
+    """Refuse, before anything is identified or played, a target clearly beyond the rig's reach.
+
+    The engine's initial drive (eq. 7.1) of the target at :data:`REACH_CHECK_LEVEL` of
+    its level is computed through the rig file's nominal model
+    (:meth:`shakerlab.twr.space.Space.prior`: servo lag, rigid platform, tilted gravity)
+    and checked against the envelope, as the engine checks every drive; the nominal
+    model asks for a few per cent more drive than the identified one, hence the margin.
+    Measured on the Leuven rig: the bundled targets pass up to 2.5x their level (IX,
+    XIV) and 2x (XVIII); IX at 3x and XVIII at 2.5x are refused, and the engine refuses
+    them too after identification (its initial drive 7 % and 0.5 % over a leg's
+    velocity limit).
+
+    Raises:
+        ReplicationError: naming the leg, the limit, the excess and the time in the target.
+    """
+    from shakerlab.twr.frf import FRF
+    from shakerlab.twr.iteration import Replication
+
+    target = rep.target.with_data(np.asarray(rep.target.data) * REACH_CHECK_LEVEL)
+    probe = Replication(rep.rig, rep.backend, target, options=rep.options)
+    f = probe.line_frequencies
+    probe.use_model(FRF(probe.space.prior(f), f, probe.space.drive_names, probe.space.response_names))
+    try:
+        probe.initial_drive()
+    except ReplicationError as exc:
+        detail = str(exc).split("beyond the rig's reach: ", 1)[-1]
+        raise ReplicationError(
+            f"target is beyond the rig's reach: even at {REACH_CHECK_LEVEL:.0%} of its level, the "
+            f"initial drive on the rig file's nominal model leaves the envelope: {detail}") from None
+
+
+def validate(session: Session) -> Replication:
+    """The replication of the session's target, after every check that needs no rig time.
+
+    The engine checks the target (rate, channels, units, content in the band, options);
+    :func:`check_reach` refuses a target clearly beyond the rig's reach. Nothing is
+    written or played: a refused target leaves nothing behind.
+
+    Raises:
+        ReplicationError: what is wrong with the target (with the option that fixes it,
+            where one does).
+    """
+    rep = session.replication()
+    check_reach(rep)
+    return rep
 
 
 # --------------------------------------------------------------------------- steps
@@ -245,6 +272,7 @@ class Outcome:
     tolerance: float
     run_path: Path
     drive_path: Path | None = None
+    drive_header: dict[str, str] | None = None
     report_path: Path | None = None
     timings: dict[str, float] = field(default_factory=dict)
 
@@ -254,6 +282,7 @@ class Outcome:
             "best_iteration": self.best_iteration, "band_hz": list(self.band), "tolerance": self.tolerance,
             "channels": self.channels, "dofs": self.dofs, "run_file": str(self.run_path),
             "drive_file": str(self.drive_path) if self.drive_path else None,
+            "drive_header": self.drive_header,
             "report": str(self.report_path) if self.report_path else None, "timings_s": self.timings,
         }
 
@@ -261,9 +290,11 @@ class Outcome:
 def verify(session: Session, run: RunFile, rep: Replication, last: IterationResult | None) -> Outcome:
     """Play the best drive once more, judge it against the tolerance, write it to the run file.
 
-    The drive verified is the one the drive file will hold: rounded to float32, the
-    sample type of a FLOATING_POINT RPC III file, so that playing the drive file later
-    with the same seed gives this response exactly.
+    The drive verified is the one the drive file will hold (:func:`drive_file`): rounded
+    to float32, the sample type of a FLOATING_POINT RPC III file, so that playing the
+    drive file later with the same seed gives this response exactly. The record also
+    keeps the target's span in the drive (``"span": [first sample, samples]``) and the
+    band, which the drive file's header carries.
     """
     session.progress.stage("verification")
     best = rep.best_drive
@@ -281,18 +312,25 @@ def verify(session: Session, run: RunFile, rep: Replication, last: IterationResu
         reason = (f"not converged (engine stop: {status}): worst {name} at {value:.4f} > {tol:g} "
                   "(true RMS error ratio; every DOF and every sensor channel must be within)")
     record = {"best_iteration": rep.best_iteration, "channels": indicator_rows(sens), "dofs": indicator_rows(dof),
-              "indicators": (sens if rep.target_kind == "sensor" else dof).to_dict()}
+              "indicators": (sens if rep.target_kind == "sensor" else dof).to_dict(),
+              "span": [rep.span.start, rep.span.stop - rep.span.start], "band_hz": list(rep.options.band)}
     run.write_verification(drive, response, record, converged=converged, reason=reason)
     iterations = last.iteration if last is not None else 0
     return Outcome(converged, reason, iterations, rep.best_iteration, indicator_rows(sens), indicator_rows(dof),
                    rep.options.band, tol, run.path)
 
 
-def replicate(session: Session, run_path: Path, *, settings: dict[str, Any] | None = None) -> Outcome:
-    """The whole job: identification, iteration to tolerance, verification, all in the run file."""
+def replicate(session: Session, run_path: Path, *, settings: dict[str, Any] | None = None,
+              rep: Replication | None = None) -> Outcome:
+    """The whole job: identification, iteration to tolerance, verification, all in the run file.
+
+    The target is validated (:func:`validate`, or ``rep`` as it returned) before the run
+    file is created, so a refused target leaves no run file.
+    """
     t0 = time.perf_counter()
+    rep = rep or validate(session)
     run = start_run(run_path, session, settings or {})
-    rep = identify(session, run)
+    rep = identify(session, run, rep)
     t1 = time.perf_counter()
     last = None
     for result in iterate(session, run, rep):
@@ -320,3 +358,36 @@ def continue_run(session: Session, run: RunFile, *, resume: bool) -> Outcome:
     outcome = verify(session, run, rep, last)
     outcome.timings = {"iterations": t2 - t1, "verification": time.perf_counter() - t2}
     return outcome
+
+
+# --------------------------------------------------------------------------- drive files
+def drive_file(run: RunFile) -> TimeHistory:
+    """The verified drive of a run file with its header (:mod:`shakerlab.io.header`): the
+    rig's name and fingerprint, the target's file name, the target's span in the drive,
+    the band and the software version; TIME_TYPE DRIVE.
+
+    Raises:
+        RunFileError: the run file holds no verification play.
+    """
+    from shakerlab.io.header import drive_header
+
+    ver = run.verification()
+    if ver is None:
+        raise RunFileError(f"{run.path}: holds no verification play, so no verified drive")
+    settings = run.settings()
+    span = ver.indicators.get("span")
+    band = ver.indicators.get("band_hz")
+    header = drive_header(run.load_rig(), target=str(settings.get("target", "")) or None,
+                          span=(int(span[0]), int(span[1])) if span else None,
+                          band=(float(band[0]), float(band[1])) if band else None)
+    return ver.drive.with_metadata(header)
+
+
+def write_drive(run: RunFile, path: str | Path) -> TimeHistory:
+    """Write the verified drive of ``run`` (:func:`drive_file`) to ``path`` (any format:
+    FLOATING_POINT in RPC III, float64 elsewhere, so exactly the drive verified); returns it."""
+    from shakerlab import io
+
+    drive = drive_file(run)
+    io.write(path, drive)
+    return drive

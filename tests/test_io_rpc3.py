@@ -135,7 +135,7 @@ def test_short_integer_scale_and_lsb(tmp_path: Path) -> None:
     x = rng.normal(size=(5000, 3)) * [1e-3, 1.0, 5e4]
     h = TimeHistory(x, 800.0, [Channel("a", "g"), Channel("b", "m"), Channel("c", "N")])
     out = tmp_path / "i.drv"
-    io.write(out, h)
+    io.write(out, h, data_type="SHORT_INTEGER")   # a .drv defaults to FLOATING_POINT
     back = io.read(out)
     lsb = _lsb(out, 3)
     counts = np.max(np.abs(x), axis=0) / lsb

@@ -90,7 +90,8 @@ def test_play_of_the_drive_file_reproduces_the_final_response(finished_run, tmp_
     ver = run.verification()
     assert ver is not None
     out = tmp_path / "response.h5"
-    assert main(["play", "--drive", str(folder / "drive.drv"), "--out", str(out), "--seed", "0", "--keep-dc"]) == 0
+    assert main(["play", "--drive", str(folder / "drive.drv"), "--out", str(out), "--seed", "0", "--keep-dc",
+                 "--whole"]) == 0
     played = io.read(out)
     expected = ver.response.select(played.names)
     np.testing.assert_array_equal(played.data, expected.data)

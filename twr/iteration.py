@@ -79,7 +79,7 @@ from shakerlab.twr.indicators import (
 from shakerlab.twr.inverse import band_window, pseudo_inverse
 from shakerlab.twr.space import SPACES, Space, target_kind
 
-from shakerlab.errors import ReplicationError, ShakerlabError
+from shakerlab.errors import Fix, ReplicationError, ShakerlabError
 from shakerlab.kinematics import DOF_NAMES, check_extensions
 
 if TYPE_CHECKING:
@@ -647,9 +647,8 @@ class Replication:
         if abs(target.sample_rate - self.fs) > 1e-9 * self.fs:
             if not self.options.resample:
                 raise ReplicationError(
-                    f"target sample rate {target.sample_rate:g} Hz is not the rig's {self.fs:g} Hz "
-                    "(resample it, or pass resample=True)"
-                )
+                    f"target sample rate {target.sample_rate:g} Hz is not the rig's {self.fs:g} Hz",
+                    fix=Fix("resample", True, "resample it"))
             target = resample(target, self.fs)
         units_ok = {"m/s^2", "rad/s^2", "g", ""}
         for name, unit in zip(target.names, target.units, strict=True):

@@ -7,7 +7,9 @@ matplotlib, the simulator) inside their functions so that ``shakerlab --help`` s
 
 Errors: any :class:`shakerlab.errors.ShakerlabError` (and file-system errors) ends as
 one line ``shakerlab: error: ...`` on stderr with exit status 2; no traceback unless
-``SHAKERLAB_DEBUG=1`` is set.
+``SHAKERLAB_DEBUG=1`` is set. An error that carries the API option fixing it
+(:class:`shakerlab.errors.Fix`) names the command-line option instead
+(:data:`CLI_OPTIONS`): ``--resample``, not ``resample=True``.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "shakerlab.cli.comfort",
     "shakerlab.cli.target",
     "shakerlab.cli.play",
+    "shakerlab.cli.compare",
     "shakerlab.cli.workflow",
     "shakerlab.cli.report",
     "shakerlab.cli.checkdrive",
@@ -76,10 +79,34 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
 
+#: API option (keyword argument) -> the command-line option that sets it
+CLI_OPTIONS: dict[str, str] = {
+    "resample": "--resample",
+    "band": "--band",
+    "space": "--space",
+    "tolerance": "--tolerance",
+    "max_iterations": "--max-iterations",
+    "seed": "--seed",
+}
+
+
+def cli_spelling(option: str, value: object) -> str | None:
+    """How the CLI says ``option=value``: ``--resample`` for a switch, ``--band 0.3 40``."""
+    flag = CLI_OPTIONS.get(option)
+    if flag is None:
+        return None
+    if value is True:
+        return flag
+    if isinstance(value, (tuple, list)):
+        return " ".join([flag, *(f"{v:g}" if isinstance(v, float) else str(v) for v in value)])
+    return f"{flag} {value}"
+
+
 def _one_line(exc: BaseException) -> str:
     if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
         return f"{exc.filename}: {exc.strerror}"
-    return " ".join(str(exc).split())
+    text = exc.explain(cli_spelling) if isinstance(exc, ShakerlabError) else str(exc)
+    return " ".join(text.split())
 
 
 if __name__ == "__main__":  # pragma: no cover

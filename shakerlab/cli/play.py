@@ -1,11 +1,25 @@
 """``shakerlab play``: play a drive file on a rig backend and write the response.
 
 ``shakerlab play --rig RIG --drive FILE --out FILE [--backend sim] [--payload NAME]
-[--seed N] [--dof] [--keep-dc] [--block N] [--json PATH]``
+[--seed N] [--dof] [--keep-dc] [--whole] [--block N] [--json PATH]``
 
 The drive (leg-extension setpoints, the rig's drive channels) is validated completely
-before anything moves. The backend is opened through :func:`shakerlab.drivers.open_backend`
-(``--backend sim`` is the simulated rig; ``--payload`` and ``--seed`` are passed to it).
+before anything moves; a drive whose header names another rig or rig file is refused
+before the backend is opened (:func:`shakerlab.drivers.supervisor.check_drive_header`).
+The backend is opened through :func:`shakerlab.drivers.open_backend` (``--backend sim``
+is the simulated rig; ``--payload`` and ``--seed`` are passed to it).
+
+Alignment: a drive written by shakerlab names the target's span in its header (the
+record holds a lead-in pad, the span and an end pad; :mod:`shakerlab.io.header`). The
+response written is that span, sample for sample with the target (same length, same
+start), so ``shakerlab compare TARGET RESPONSE`` compares them as they are. ``--whole``
+writes the whole played record instead, pads included, with the span in its header. A
+drive without a span in its header is written whole.
+
+The response file's header: ``time_type`` RESPONSE, the drive's rig, rig fingerprint,
+target and band, the drive file's name, the backend and whether the static part was
+removed. An RPC III response is written FLOATING_POINT (float32; nothing is lost to a
+16-bit scale).
 
 Static part: the thesis analysed its recordings without the static (gravity) component of
 the capacitive accelerometers (ch. 3.2.1). By default the static part of each
@@ -43,19 +57,36 @@ def register(sub: Any) -> None:
     add_backend_arguments(p)
     p.add_argument("--dof", action="store_true", help="write the six DOF accelerations x y z roll pitch yaw")
     p.add_argument("--keep-dc", action="store_true", help="keep the static (gravity) part of the accelerometers")
+    p.add_argument("--whole", action="store_true",
+                   help="write the whole played record, pads included (default: the target's span)")
     p.add_argument("--block", type=int, default=None, metavar="N", help="stream in blocks of N samples")
     p.add_argument("--json", metavar="PATH", default=None, help="write a summary as JSON ('-' = stdout)")
     p.set_defaults(func=run_play)
 
 
 def play_drive(rig: Any, drive: Any, *, backend: str = "sim", keep_dc: bool = False, dof: bool = False,
-               block: int | None = None, **config: Any) -> Any:
-    """Play ``drive`` on ``backend`` and return the response :class:`TimeHistory` (see module doc)."""
+               block: int | None = None, whole: bool = False, name: str = "drive", **config: Any) -> Any:
+    """Play ``drive`` on ``backend`` and return the response :class:`TimeHistory` (see module doc).
+
+    Args:
+        whole: return the whole played record; default: the target's span named in the
+            drive's header (the whole record when it names none).
+        name: how the drive is called in errors (its file).
+
+    Raises:
+        DriveRejectedError: a drive made for another rig or rig file, or one that does not
+            fit the rig (channels, rate, units, envelope); nothing moved.
+        SignalFileError: a span in the header that does not lie within the drive.
+    """
     import numpy as np
 
     from shakerlab.drivers import open_backend
+    from shakerlab.drivers.supervisor import check_drive_header
+    from shakerlab.io.header import RESPONSE, TIME_TYPE, rig_fingerprint, span_of
     from shakerlab.signals import Channel, TimeHistory
 
+    check_drive_header(rig, drive, name)   # before anything is opened
+    span = span_of(drive, name)
     with open_backend(backend, rig, **config) as r:
         setpoints = r.validate_drive(drive)  # refuse a bad drive before anything moves
         del setpoints
@@ -70,8 +101,12 @@ def play_drive(rig: Any, drive: Any, *, backend: str = "sim", keep_dc: bool = Fa
         offsets = np.array([static.column(n).mean() for n in response.names])
         data = data - offsets[None, :]
     md = dict(drive.metadata)
-    md.update({"shakerlab.backend": backend, "shakerlab.static_removed": str(not keep_dc).lower(),
-               "shakerlab.rig": rig.name})
+    if span is not None and not whole:
+        data = data[span]
+        md.pop("span_start")
+        md.pop("span_samples")
+    md.update({TIME_TYPE: RESPONSE, "rig": rig.name, "rig_sha256": rig_fingerprint(rig),
+               "drive": _file_name(name), "backend": backend, "static_removed": str(not keep_dc).lower()})
     desc = "" if keep_dc else " (static part at home removed)"
     channels = [Channel(c.name, c.unit, (c.description + desc).strip()) for c in response.channels]
     out = TimeHistory(data, response.sample_rate, channels, metadata=md)
@@ -89,26 +124,43 @@ def play_drive(rig: Any, drive: Any, *, backend: str = "sim", keep_dc: bool = Fa
     return out
 
 
+def _file_name(name: str) -> str:
+    from pathlib import Path
+
+    return Path(name).name
+
+
 def run_play(args: argparse.Namespace) -> int:
     import numpy as np
 
     from shakerlab import io
     from shakerlab import rig as rigmod
     from shakerlab.cli._common import backend_config, write_json
+    from shakerlab.io.header import span_of
 
     rig = rigmod.load(args.rig)
+    io.format_for(args.out)   # an unknown output format fails before anything moves
     drive = io.read(args.drive)
+    span = span_of(drive, args.drive)
     response = play_drive(rig, drive, backend=args.backend, keep_dc=args.keep_dc, dof=args.dof,
-                          block=args.block, **backend_config(args))
-    io.write(args.out, response)
+                          block=args.block, whole=args.whole, name=args.drive, **backend_config(args))
+    io.write(args.out, response, **({"data_type": "FLOATING_POINT"} if io.format_for(args.out) == "rpc3" else {}))
     summary = {
         "drive": args.drive, "out": args.out, "backend": args.backend, "rig": rig.name,
         "n_samples": response.n_samples, "sample_rate": response.sample_rate,
-        "static_removed": not args.keep_dc, "dof": args.dof,
+        "static_removed": not args.keep_dc, "dof": args.dof, "aligned": span is not None and not args.whole,
+        "span": {"start": span.start, "samples": span.stop - span.start} if span is not None else None,
         "channels": [{"name": c.name, "unit": c.unit, "rms": float(np.sqrt(np.mean(response.column(c.name) ** 2)))}
                      for c in response.channels],
     }
     write_json(args.json, summary)
     if args.json != "-":
-        print(f"played {args.drive} ({response.duration:.2f} s) on {args.backend}: wrote {args.out}")
+        if span is None:
+            what = "the whole record (the drive names no target span)"
+        elif args.whole:
+            what = f"the whole record (the target's span from sample {span.start})"
+        else:
+            what = f"the target's span (samples {span.start}-{span.stop - 1} of the drive)"
+        print(f"played {args.drive} ({drive.duration:.2f} s) on {args.backend}: wrote {args.out}, {what}, "
+              f"{response.n_samples} samples")
     return 0

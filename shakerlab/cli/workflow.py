@@ -19,12 +19,11 @@ on target and response band-limited to ``band_hz``.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from shakerlab.cli._common import add_backend_arguments, add_rig_argument
-from shakerlab.workflow import Progress
+from shakerlab.cli.console import RichProgress, make_console, print_indicator_tables
 
 
 def register(sub: Any) -> None:
@@ -71,46 +70,6 @@ def _add_iteration_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resample", action="store_true", help="resample a target whose rate is not the rig's")
 
 
-# --------------------------------------------------------------------------- progress
-class RichProgress(Progress):
-    """A rich progress bar for every play and the live error per channel after each iteration."""
-
-    def __init__(self, quiet: bool = False) -> None:
-        from rich.console import Console
-
-        self.console = Console(stderr=True, quiet=quiet)
-        self._bar: Any = None
-        self._task: Any = None
-
-    def stage(self, text: str) -> None:
-        self.console.print(f"[bold]{text}[/bold]")
-
-    def play(self, label: str, total: int) -> Callable[[int, int], None]:
-        from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
-        from rich.progress import Progress as Bar
-
-        self._bar = Bar(TextColumn(f"  {label}"), BarColumn(), TextColumn("{task.percentage:>5.1f} %"),
-                             TimeElapsedColumn(), console=self.console, transient=True)
-        self._bar.start()
-        self._task = self._bar.add_task(label, total=total)
-
-        def callback(done: int, total: int) -> None:
-            self._bar.update(self._task, completed=done)
-
-        return callback
-
-    def end_play(self) -> None:
-        if self._bar is not None:
-            self._bar.stop()
-            self._bar = None
-
-    def iteration(self, result: Any) -> None:
-        ind = result.indicators
-        cells = "  ".join(f"{n} {v:.4f}" for n, v in zip(ind.names, ind.rms_ratio, strict=True))
-        flag = f"  ({result.status})" if result.status else ""
-        self.console.print(f"  iteration {result.iteration}: true RMS error ratio  {cells}{flag}")
-
-
 # --------------------------------------------------------------------------- commands
 def _session(args: argparse.Namespace, rig: Any, target: Any, options: Any) -> Any:
     from shakerlab.cli._common import open_backend_from_args
@@ -139,6 +98,19 @@ def _target(args: argparse.Namespace) -> Any:
     return default_target() if args.target is None else io.read(args.target)
 
 
+def _validated(session: Any, args: argparse.Namespace) -> Any:
+    """The session's replication after the checks that need no rig time; a refused target
+    is reported with the target file's name, before anything is opened or written."""
+    from shakerlab.errors import ShakerlabError
+    from shakerlab.workflow import validate
+
+    try:
+        return validate(session)
+    except ShakerlabError as exc:
+        exc.args = (f"{args.target or 'bundled target IX'}: {exc.args[0]}", *exc.args[1:])
+        raise
+
+
 def _settings(args: argparse.Namespace, rig: Any) -> dict[str, Any]:
     return {"rig": str(rig.source), "target": args.target or "bundled:IX", "backend": args.backend,
             "seed": args.seed, "payload": args.payload, "virtual": getattr(args, "virtual", False)}
@@ -148,7 +120,8 @@ def replicate_command(args: argparse.Namespace) -> int:
     from shakerlab import io
     from shakerlab import rig as rigmod
     from shakerlab.drivers import backend_class
-    from shakerlab.workflow import DEFAULT_OUT, replicate
+    from shakerlab.runfile import RunFile
+    from shakerlab.workflow import DEFAULT_OUT, replicate, write_drive
 
     rig = rigmod.load(args.rig)
     backend_class(args.backend)   # an unknown backend fails before anything is loaded or played
@@ -156,16 +129,14 @@ def replicate_command(args: argparse.Namespace) -> int:
     options = _options(args)
     run_path = Path(args.out) if args.out else DEFAULT_OUT / "run.h5"
     folder = run_path.parent
-    session = _session(args, rig, target, options)
-    with session.backend:
-        outcome = replicate(session, run_path, settings=_settings(args, rig))
     drive_path = Path(args.drive_out) if args.drive_out else folder / "drive.drv"
-    from shakerlab.runfile import RunFile
-
-    ver = RunFile(run_path).verification()
-    assert ver is not None
-    io.write(drive_path, ver.drive, **({"data_type": "FLOATING_POINT"} if io.format_for(drive_path) == "rpc3" else {}))
-    outcome.drive_path = drive_path
+    io.format_for(drive_path)     # an unknown drive format fails before anything is played
+    session = _session(args, rig, target, options)
+    rep = _validated(session, args)
+    with session.backend:
+        outcome = replicate(session, run_path, settings=_settings(args, rig), rep=rep)
+    drive = write_drive(RunFile(run_path), drive_path)
+    outcome.drive_path, outcome.drive_header = drive_path, drive.metadata
     if not args.no_report:
         outcome.report_path = _write_report(run_path, Path(args.report) if args.report else folder / "report")
     return _finish(args, outcome)
@@ -178,9 +149,10 @@ def identify_command(args: argparse.Namespace) -> int:
 
     rig = rigmod.load(args.rig)
     session = _session(args, rig, _target(args), _options(args))
+    rep = _validated(session, args)
     with session.backend:
         run = start_run(Path(args.out), session, _settings(args, rig))
-        identify(session, run)
+        identify(session, run, rep)
     summary = run.identification()[3]
     session.progress.console.print(f"identification written to {args.out}")
     write_json(args.json, summary)
@@ -193,11 +165,13 @@ def iterate_command(args: argparse.Namespace) -> int:
     from shakerlab import io
     from shakerlab.errors import ShakerlabError
     from shakerlab.runfile import RunFile
-    from shakerlab.workflow import Session, continue_run, options_from_dict
+    from shakerlab.workflow import Session, continue_run, options_from_dict, write_drive
 
     path = args.resume or args.run
     if not path:
         raise ShakerlabError("iterate: give a run file (RUN.h5) or --resume RUN.h5")
+    if args.drive_out:
+        io.format_for(args.drive_out)   # an unknown drive format fails before anything is played
     run = RunFile(path)
     rig = run.load_rig()
     settings = run.settings()
@@ -216,10 +190,8 @@ def iterate_command(args: argparse.Namespace) -> int:
     with session.backend:
         outcome = continue_run(session, run, resume=args.resume is not None)
     if args.drive_out:
-        ver = run.verification()
-        assert ver is not None
-        io.write(args.drive_out, ver.drive)
-        outcome.drive_path = Path(args.drive_out)
+        drive = write_drive(run, args.drive_out)
+        outcome.drive_path, outcome.drive_header = Path(args.drive_out), drive.metadata
     return _finish(args, outcome)
 
 
@@ -230,38 +202,17 @@ def _write_report(run_path: Path, folder: Path) -> Path:
 
 
 def _finish(args: argparse.Namespace, outcome: Any) -> int:
-    from rich.console import Console
-
     from shakerlab.cli._common import write_json
 
-    print_table(outcome, Console(stderr=args.json == "-"))
+    print_table(outcome, make_console(stderr=args.json == "-"))
     write_json(args.json, outcome.to_dict())
     return 0 if outcome.converged else 1
 
 
 def print_table(outcome: Any, console: Any) -> None:
-    from rich.table import Table
-
-    lo, hi = outcome.band
-    for title, rows in (("per DOF", outcome.dofs), ("per channel", outcome.channels)):
-        t = Table(title=f"replication {title}, band {lo:g}-{hi:g} Hz")
-        for col in ("", "RMS err", "energy 7.3", "resp RMS", "resp en. 7.4", "aw tgt", "aw resp",
-                    "VDV tgt", "VDV resp"):
-            t.add_column(col, justify="right")
-        for r in rows:
-            ok = r["rms_error_ratio"] <= outcome.tolerance
-            t.add_row(
-                r["name"], f"[{'green' if ok else 'red'}]{r['rms_error_ratio']:.4f}[/]",
-                f"{r['energy_error_ratio']:.5f}", f"{r['rms_response_ratio']:.4f}", f"{r['response_energy_ratio']:.4f}",
-                *(f"{r[k]:.4g}" if k in r else "-" for k in
-                  ("weighted_rms_target", "weighted_rms_response", "vdv_target", "vdv_response")),
-            )
-        console.print(t)
-    console.print(
-        "RMS err = true RMS error ratio sqrt(sum e^2/sum t^2); energy 7.3 = sum e^2/sum t^2 (thesis eq. 7.3); "
-        "resp RMS = sqrt(sum r^2/sum t^2); resp en. 7.4 = sum r^2/sum t^2 (eq. 7.4); aw = weighted RMS "
-        "(m/s^2, rad/s^2); VDV in m/s^1.75 over the record; target and response band-limited alike."
-    )
+    print_indicator_tables(console, (("replication per DOF", outcome.dofs),
+                                     ("replication per channel", outcome.channels)),
+                           outcome.band, outcome.tolerance)
     console.print(f"{outcome.iterations} iterations (best {outcome.best_iteration}); {outcome.reason}")
     console.print(f"run file {outcome.run_path}"
                   + (f"; drive {outcome.drive_path}" if outcome.drive_path else "")

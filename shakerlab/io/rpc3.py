@@ -21,6 +21,13 @@ Layout (as written by MTS and nCode tools and read here):
 * Per channel ``n`` (1-based): ``DESC.CHAN_n`` (the channel name), ``UNITS.CHAN_n``,
   ``SCALE.CHAN_n``, ``UPPER_LIMIT.CHAN_n`` / ``LOWER_LIMIT.CHAN_n``, ``MAP.CHAN_n``.
 
+Header of a drive: ``TIME_TYPE`` and the ``SHAKERLAB_*`` parameters of
+:mod:`shakerlab.io.header` (rig, rig-file fingerprint, target, span, band, version) are
+interpreted on reading (into ``metadata`` under their :mod:`~shakerlab.io.header` keys,
+with or without ``keep_header``) and written from ``metadata`` always. A drive
+(``time_type`` ``DRIVE``, or a ``.drv`` file) is written ``FLOATING_POINT`` unless
+``data_type`` says otherwise: the float drive that was verified, not a 16-bit copy.
+
 Sample count: RPC III only knows whole frames. The writer zero-pads the last frame
 (and group) and adds the key ``SAMPLES`` with the true count (the convention of the
 PyPI ``rpc3-file`` package, whose reader otherwise guesses the padding from repeated
@@ -50,6 +57,7 @@ import numpy as np
 
 from shakerlab.errors import SignalError, SignalFileError
 from shakerlab.io import atomic_path
+from shakerlab.io.header import DRIVE, RESPONSE, RPC3_KEYS, TIME_TYPE, is_drive
 from shakerlab.signals.history import Channel, TimeHistory
 
 __all__ = [
@@ -92,6 +100,8 @@ _STRUCTURAL = {
 }
 _STRUCTURAL_CHAN = re.compile(r"^(DESC|UNITS|SCALE|MAP)\.CHAN_\d+$|^PART\.(N?CHAN)_\d+$")
 _LIMIT_KEY = re.compile(r"^(UPPER|LOWER)_LIMIT\.CHAN_(\d+)$")
+#: RPC III parameter -> metadata key, for the parameters of shakerlab.io.header
+_INTERPRETED = {rpc: key for key, rpc in RPC3_KEYS.items()}
 
 
 # ---------------------------------------------------------------------- header
@@ -319,8 +329,9 @@ def read(
         metadata = {
             k: v
             for k, v in header.items()
-            if k not in _STRUCTURAL and not _STRUCTURAL_CHAN.match(k)
+            if k not in _STRUCTURAL and k not in _INTERPRETED and not _STRUCTURAL_CHAN.match(k)
         }
+    metadata.update({_INTERPRETED[k]: v for k, v in header.items() if k in _INTERPRETED})
     try:
         return TimeHistory(samples, _rate_from_dt(dt), channels, metadata=metadata)
     except SignalError as exc:
@@ -383,22 +394,25 @@ def write(
     path: str | os.PathLike[str],
     history: TimeHistory,
     *,
-    data_type: str = "SHORT_INTEGER",
+    data_type: str | None = None,
     pts_per_frame: int = 1024,
     pts_per_group: int | None = None,
     byte_order: str = "little",
     keep_header: bool = False,
     int_full_scale: int = DEFAULT_INT_FULL_SCALE,
-    time_type: str = "RESPONSE",
+    time_type: str | None = None,
 ) -> None:
     """Write ``history`` as an RPC III file, atomically.
 
     Args:
         path: destination (``.rsp``, ``.drv``, ``.tim``).
-        history: the record; channel names become DESC, units UNITS.
+        history: the record; channel names become DESC, units UNITS; the metadata
+            keys of :mod:`shakerlab.io.header` become TIME_TYPE and the ``SHAKERLAB_*``
+            parameters.
         data_type: ``"SHORT_INTEGER"`` (int16, per-channel SCALE chosen by
             :func:`choose_scale`, at most half an LSB lost) or ``"FLOATING_POINT"``
-            (float32, exact for float32-representable data).
+            (float32, exact for float32-representable data); default
+            ``FLOATING_POINT`` for a drive (TIME_TYPE ``DRIVE``), else ``SHORT_INTEGER``.
         pts_per_frame: points per frame (> 0).
         pts_per_group: points per group, a multiple of ``pts_per_frame``; default
             ``2 x pts_per_frame`` as in the nCode fixtures.
@@ -410,13 +424,22 @@ def write(
             other kept key is appended; keys the layout computes (FRAMES, SCALE, ...)
             are always recomputed.
         int_full_scale: largest integer magnitude used for SHORT_INTEGER data.
-        time_type: TIME_TYPE written when not kept (``RESPONSE``, ``DRIVE``, ...).
+        time_type: TIME_TYPE (``DRIVE``, ``RESPONSE``, ...); default the metadata's
+            ``time_type``, else the kept ``TIME_TYPE``, else ``DRIVE`` for a ``.drv``
+            file and ``RESPONSE`` otherwise.
 
     Raises:
         SignalFileError: bad options, a key or value that does not fit a record, or
             a value beyond float32 range; nothing is written then.
     """
     name = os.fspath(path)
+    md = history.metadata
+    if time_type is None:
+        time_type = md.get(TIME_TYPE) or (md.get("TIME_TYPE") if keep_header else None) or (
+            DRIVE if Path(path).suffix.lower() == ".drv" else RESPONSE)
+    time_type = time_type.upper()
+    if data_type is None:
+        data_type = "FLOATING_POINT" if is_drive({TIME_TYPE: time_type}) else "SHORT_INTEGER"
     data_type = data_type.upper()
     if data_type not in _DATA_TYPES:
         raise SignalFileError(
@@ -475,7 +498,7 @@ def write(
         "NUM_HEADER_BLOCKS": "",
         "NUM_PARAMS": "",
         "FILE_TYPE": "TIME_HISTORY",
-        "TIME_TYPE": kept_or("TIME_TYPE", time_type),
+        "TIME_TYPE": time_type,
         "DELTA_T": _dt_string(history.sample_rate),
         "PTS_PER_FRAME": str(ppf),
         "CHANNELS": str(n_chan),
@@ -500,8 +523,11 @@ def write(
         params[f"UPPER_LIMIT.CHAN_{i}"] = kept_or(f"UPPER_LIMIT.CHAN_{i}", "1.0")
         params[f"LOWER_LIMIT.CHAN_{i}"] = kept_or(f"LOWER_LIMIT.CHAN_{i}", "-1.0")
         params[f"MAP.CHAN_{i}"] = str(i)
+    for key, rpc_key in RPC3_KEYS.items():
+        if key != TIME_TYPE and key in md:
+            params[rpc_key] = md[key]
     for key, value in kept.items():
-        if key in params or key in _STRUCTURAL or _STRUCTURAL_CHAN.match(key):
+        if key in params or key in _STRUCTURAL or key in RPC3_KEYS or _STRUCTURAL_CHAN.match(key):
             continue
         m = _LIMIT_KEY.match(key)
         if m and int(m.group(2)) > n_chan:
