@@ -9,14 +9,17 @@ Alignment: a response as long as the target is compared sample for sample; a lon
 (``shakerlab play --whole``, the pads kept) is cut to the target's span named in its
 header (``span_start``, ``span_samples``; :mod:`shakerlab.io.header`).
 
-Channels and DOFs (with a rig): a target in exactly the rig's sensor channels gives the
+Channels and DOFs (with a rig): a response in the rig's sensor channels is compared with
+a DOF target through the sensor transform (and a DOF response with a sensor target through
+its inverse), so ``play`` with or without ``--dof`` compares alike. A target in exactly the rig's sensor channels gives the
 per-channel table and, through the sensor transform (:func:`shakerlab.sensors.dof_from_sensors`),
 the per-DOF table; a target in exactly the DOF channels ``x y z roll pitch yaw`` gives the
 per-DOF table and the sensor channels through the inverse transform
 (:func:`~shakerlab.sensors.sensors_from_dof`), as the replication reports them. Any
 other set of channels is compared channel by channel, with the DOFs added when the set
 holds every sensor channel of the rig. Target channels in ``g`` are converted to m/s^2
-first (as the TWR engine does).
+first (as the TWR engine does). The comfort values (ISO 2631-1 weighted RMS, VDV) are
+given where every channel compared has a weighting (:func:`shakerlab.twr.indicators.weighting_for`).
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from shakerlab.errors import Fix, SignalError
 from shakerlab.io.header import span_of
@@ -168,6 +173,8 @@ def compare(target: TimeHistory, response: TimeHistory, *, rig: Rig | None = Non
 
     t_name, r_name = names
     wanted = list(channels) if channels is not None else list(target.names)
+    if rig is not None:
+        response = _in_channels(response, wanted, rig)
     for label, h in ((t_name, target), (r_name, response)):
         missing = [c for c in wanted if c not in h.names]
         if missing:
@@ -194,5 +201,37 @@ def compare(target: TimeHistory, response: TimeHistory, *, rig: Rig | None = Non
     dofs = None
     if rig is not None and set(sensors) <= got:
         dofs = indicators(dof_from_sensors(rig, target), dof_from_sensors(rig, response), **kw)
+    if comfort and not all(_has_weighting(n) for n in wanted):
+        kw["comfort"] = False     # channels that are not accelerations of a seat or a cab
     return Comparison(target, response, indicators(target, response, **kw), dofs, span, "channels")
+
+
+def _in_channels(response: TimeHistory, wanted: Sequence[str], rig: Rig) -> TimeHistory:
+    """``response`` with the DOFs added from its sensor channels (or the sensor channels from
+    its DOFs) when ``wanted`` asks for them and it lacks them."""
+    from shakerlab.sensors import dof_from_sensors, sensors_from_dof
+
+    have = set(response.names)
+    missing = [n for n in wanted if n not in have]
+    if not missing:
+        return response
+    if set(missing) <= set(DOF_NAMES) and set(rig.response_names) <= have:
+        extra = dof_from_sensors(rig, response)
+    elif set(missing) <= set(rig.response_names) and set(DOF_NAMES) <= have:
+        extra = sensors_from_dof(rig, response)
+    else:
+        return response
+    new = [c for c in extra.channels if c.name not in have]
+    data = np.column_stack([np.asarray(response.data)] + [extra.column(c.name) for c in new])
+    return response.with_data(data, channels=[*response.channels, *new])
+
+
+def _has_weighting(name: str) -> bool:
+    from shakerlab.twr.indicators import weighting_for
+
+    try:
+        weighting_for(name)
+    except SignalError:
+        return False
+    return True
 

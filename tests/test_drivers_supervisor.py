@@ -130,3 +130,48 @@ def test_bus_settings_follow_python_can_conventions(rig, monkeypatch) -> None:  
     monkeypatch.setenv("CAN_INTERFACE", "no-such-interface")
     with pytest.raises(RigInterfaceError, match="CAN configuration"):
         bus_config(rig)
+
+
+def _variant(tmp_path, name: str, old: str, new: str):  # type: ignore[no-untyped-def]
+    from pathlib import Path
+
+    from shakerlab import rig as rigmod
+
+    text = (Path(__file__).parents[1] / "rigs" / "leuven-hexapod.toml").read_text()
+    assert old in text
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text.replace(old, new, 1))
+    return rigmod.load(path)
+
+
+def test_a_drive_made_for_another_rig_file_is_refused_in_one_line(rig, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from shakerlab.drivers.supervisor import check_drive_header
+
+    from shakerlab.io.header import drive_header, rig_fingerprint
+
+    n = int(rig.sample_rate)
+    drive = th(rig, np.zeros((n, 6))).with_metadata(drive_header(rig, target="T.rsp", span=(0, n)))
+    check_drive_header(rig, drive)                                   # made for this rig: played
+    check_drive_header(rig, drive.with_metadata({}))                 # another tool's drive: no header to check
+    edited = _variant(tmp_path, "edited", "# The KU Leuven", "# Comment edited. The KU Leuven")
+    assert rig_fingerprint(edited) == rig_fingerprint(rig)            # comments do not count
+    check_drive_header(edited, drive)
+    heavy = _variant(tmp_path, "heavy", 'mass = "500 kg"', 'mass = "600 kg"')   # same name, another payload
+    other = _variant(tmp_path, "copy", 'name = "leuven-hexapod"', 'name = "leuven-copy"')
+    for variant, names in ((heavy, ["'leuven-hexapod'", "'leuven-hexapod'"]),
+                           (other, ["'leuven-hexapod'", "'leuven-copy'"])):
+        with pytest.raises(DriveRejectedError) as exc:
+            check_drive_header(variant, drive, "run/drive.drv")
+        msg = str(exc.value)
+        assert "\n" not in msg and msg.startswith("run/drive.drv was made for rig 'leuven-hexapod'")
+        assert rig_fingerprint(rig)[:12] in msg and rig_fingerprint(variant)[:12] in msg
+        assert msg.index(names[0]) < msg.rindex(names[1]) and str(variant.source) in msg
+    # the supervisor re-checks at play, before anything moves
+    sup = SupervisedRig(backend_class("sim")(heavy), predict=False)
+    with sup:
+        sup.arm()
+        before = sup.inner.status().leg_positions.copy()
+        with pytest.raises(DriveRejectedError, match="was made for rig 'leuven-hexapod'"):
+            sup.play(drive)
+        assert sup.state is RigState.ARMED
+        np.testing.assert_array_equal(sup.inner.status().leg_positions, before)

@@ -210,3 +210,24 @@ def test_csv_write_rejects_comma_in_name(tmp_path: Path) -> None:
 def test_missing_file() -> None:
     with pytest.raises(SignalFileError, match="no such file"):
         io.read("/nonexistent/x.csv")
+
+
+@pytest.mark.parametrize("suffix", SUFFIXES)
+def test_drive_header_in_every_format(tmp_path: Path, suffix: str, rig) -> None:  # type: ignore[no-untyped-def]
+    from shakerlab.io.header import drive_header
+
+    x = np.random.default_rng(5).normal(size=(500, 6)).astype(np.float32).astype(np.float64) * 1e-3
+    h = TimeHistory(x, 800.0, [Channel(n, "m") for n in rig.drive_names],
+                    metadata=drive_header(rig, target="T.rsp", span=(100, 300)))
+    p = tmp_path / f"drive{suffix}"
+    io.write(p, h)
+    back = io.read(p)
+    assert back.metadata == h.metadata and np.array_equal(back.data, x)
+    if suffix == ".h5":       # HDF5 attributes, readable with plain h5py
+        with h5py.File(p, "r") as fh:
+            attrs = {k: (v.decode() if isinstance(v, bytes) else str(v)) for k, v in fh["metadata"].attrs.items()}
+        assert attrs["time_type"] == "DRIVE" and attrs["rig"] == "leuven-hexapod"
+        assert attrs["span_start"] == "100" and attrs["span_samples"] == "300"
+    if suffix == ".csv":      # a header comment a person reads
+        head = p.read_text().splitlines()[:10]
+        assert "# time_type: DRIVE" in head and "# rig: leuven-hexapod" in head and "# target: T.rsp" in head

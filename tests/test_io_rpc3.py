@@ -380,3 +380,79 @@ def test_written_file_mode_is_not_private(tmp_path: Path) -> None:
     out = tmp_path / "m.rsp"
     io.write(out, TimeHistory(np.zeros((4, 1)), 10.0, ["x"]))
     assert out.stat().st_mode & 0o044  # readable by group/others under a usual umask
+
+
+# ---------------------------------------------------------------------- drive headers
+def _drive(rig, n: int = 3000) -> TimeHistory:  # type: ignore[no-untyped-def]
+    from shakerlab.io.header import drive_header
+
+    rng = np.random.default_rng(11)
+    x = rng.normal(size=(n, 6)) * 1e-3 * np.linspace(1.0, 3.0, 6)
+    return TimeHistory(x, rig.sample_rate, [Channel(c, "m") for c in rig.drive_names],
+                       metadata=drive_header(rig, target="/lab/targets/T.rsp", span=(1600, 1200), band=(0.3, 40.0)))
+
+
+def test_a_drive_is_written_as_the_float_drive_with_its_header(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    import rpc3
+
+    from shakerlab import __version__
+    from shakerlab.io.header import rig_fingerprint
+
+    rpc3.progressbar = False
+    drive = _drive(rig)
+    for suffix in (".drv", ".rsp"):          # a drive is a drive whatever its suffix
+        out = tmp_path / f"d{suffix}"
+        io.write(out, drive)                 # no options: the defaults are the drive's
+        hdr = read_header(out)
+        assert hdr["DATA_TYPE"] == "FLOATING_POINT" and hdr["TIME_TYPE"] == "DRIVE"
+        assert hdr["SHAKERLAB_RIG"] == "leuven-hexapod"
+        assert hdr["SHAKERLAB_RIG_SHA256"] == rig_fingerprint(rig) and len(hdr["SHAKERLAB_RIG_SHA256"]) == 64
+        assert hdr["SHAKERLAB_TARGET"] == "T.rsp"     # the file's name, not the engineer's folder
+        assert (hdr["SHAKERLAB_SPAN_START"], hdr["SHAKERLAB_SPAN_SAMPLES"]) == ("1600", "1200")
+        assert hdr["SHAKERLAB_VERSION"] == __version__
+        back = io.read(out)
+        # float32 in the file: every sample within float32 rounding, and bit-exact once rounded
+        np.testing.assert_array_equal(back.data, np.asarray(drive.data, dtype=np.float32).astype(np.float64))
+        assert back.metadata == drive.metadata
+        # the independent reader sees the same header and samples
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            chans, params = rpc3.read(str(out))
+        assert params["TIME_TYPE"] == "DRIVE" and params["DATA_TYPE"] == "FLOATING_POINT"
+        assert params["SHAKERLAB_RIG"] == "leuven-hexapod" and params["SHAKERLAB_TARGET"] == "T.rsp"
+        assert int(params["SHAKERLAB_SPAN_START"]) == 1600 and int(params["SHAKERLAB_SPAN_SAMPLES"]) == 1200
+        np.testing.assert_array_equal(np.column_stack([c.data for c in chans]), back.data.astype(np.float32))
+    # a response keeps the 16-bit default; a drive written 16-bit on request says so
+    resp = TimeHistory(drive.data, drive.sample_rate, ["a", "b", "c", "d", "e", "f"])
+    io.write(tmp_path / "r.rsp", resp)
+    assert read_header(tmp_path / "r.rsp")["DATA_TYPE"] == "SHORT_INTEGER"
+    assert read_header(tmp_path / "r.rsp")["TIME_TYPE"] == "RESPONSE"
+    io.write(tmp_path / "i.drv", drive, data_type="SHORT_INTEGER")
+    assert read_header(tmp_path / "i.drv")["DATA_TYPE"] == "SHORT_INTEGER"
+
+
+def test_ncode_time_type_is_read_and_kept(tmp_path: Path) -> None:
+    h = io.read(TEST1)
+    assert h.metadata == {"time_type": "RESPONSE"}
+    kept = io.read(TEST1, keep_header=True)
+    assert kept.metadata["time_type"] == "RESPONSE" and "TIME_TYPE" not in kept.metadata
+    io.write(tmp_path / "k.rsp", kept, keep_header=True)
+    assert read_header(tmp_path / "k.rsp")["TIME_TYPE"] == "RESPONSE"
+
+
+def test_span_and_band_in_a_header_are_checked(rig) -> None:  # type: ignore[no-untyped-def]
+    from shakerlab.io.header import band_of, span_of
+
+    drive = _drive(rig)
+    assert span_of(drive) == slice(1600, 2800)
+    assert band_of(drive.metadata) == (0.3, 40.0)
+    assert span_of(drive.with_metadata({})) is None and band_of({}) is None
+    bad = [({"span_start": "1600"}, "no span_samples"),
+           ({"span_start": "x", "span_samples": "10"}, "'x' is not a whole number"),
+           ({"span_start": "2000", "span_samples": "1001"}, "does not lie within the record of 3000")]
+    for md, needle in bad:
+        with pytest.raises(SignalFileError, match=needle) as exc:
+            span_of(drive.with_metadata(md), "d.drv")
+        assert str(exc.value).startswith("d.drv: ")
+    with pytest.raises(SignalFileError, match="band_hz"):
+        band_of({"band_hz": "40 0.3"})

@@ -9,6 +9,8 @@ import signal
 import subprocess
 import sys
 import time
+from contextlib import redirect_stderr, redirect_stdout
+from io import StringIO
 from pathlib import Path
 
 import h5py
@@ -48,10 +50,14 @@ def digest(history: TimeHistory) -> str:
 
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
+    """A replication of a 12 s target (3 iterations); its log (stdout and stderr, not a terminal) in log.txt."""
     folder = tmp_path_factory.mktemp("run")
     target = short_target(folder / "target.h5")
-    code = main(["replicate", "--target", str(target), "--out", str(folder / "run.h5"), "--no-report",
-                 "--max-iterations", "3", "--json", str(folder / "out.json")])
+    log = StringIO()
+    with redirect_stderr(log), redirect_stdout(log):
+        code = main(["replicate", "--target", str(target), "--out", str(folder / "run.h5"), "--no-report",
+                     "--max-iterations", "3", "--json", str(folder / "out.json")])
+    (folder / "log.txt").write_text(log.getvalue())
     return folder, code
 
 
@@ -165,3 +171,139 @@ def test_cli_unknown_rig_key_and_target_channel_mismatch(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "'a'" in proc.stderr
+
+
+# --------------------------------------------------------------------------- drive files (issue 17)
+def test_the_drive_file_is_the_verified_float_drive_with_its_header(finished_run):
+    from shakerlab import __version__
+    from shakerlab import rig as rigmod
+    from shakerlab.io.header import rig_fingerprint
+    from shakerlab.io.rpc3 import read_header
+
+    folder, _ = finished_run
+    hdr = read_header(folder / "drive.drv")
+    n_target = io.read(folder / "target.h5").n_samples
+    assert hdr["DATA_TYPE"] == "FLOATING_POINT" and hdr["TIME_TYPE"] == "DRIVE"
+    assert hdr["SHAKERLAB_RIG"] == "leuven-hexapod"
+    assert hdr["SHAKERLAB_RIG_SHA256"] == rig_fingerprint(rigmod.load())
+    assert hdr["SHAKERLAB_TARGET"] == "target.h5" and hdr["SHAKERLAB_VERSION"] == __version__
+    # the engine's default pad is 2 s before the span: 1600 samples at 800 Hz; the span is the target
+    assert (int(hdr["SHAKERLAB_SPAN_START"]), int(hdr["SHAKERLAB_SPAN_SAMPLES"])) == (1600, n_target)
+    drive = io.read(folder / "drive.drv")
+    ver = RunFile(folder / "run.h5").verification()
+    np.testing.assert_array_equal(drive.data, ver.drive.data)       # exactly the drive verified
+    out = json.loads((folder / "out.json").read_text())
+    assert out["drive_header"] == drive.metadata
+
+
+def _rows(path: Path) -> dict[str, dict[str, float]]:
+    data = json.loads(path.read_text())
+    return {f"{g}:{r['name']}": {k: v for k, v in r.items() if isinstance(v, float)}
+            for g in ("channels", "dofs") for r in data[g]}
+
+
+def test_replicate_play_compare_reproduces_the_verification_numbers(finished_run, tmp_path):
+    from shakerlab import rig as rigmod
+    from shakerlab.sensors import dof_from_sensors
+
+    folder, _ = finished_run
+    target = io.read(folder / "target.h5")
+    expected = _rows(folder / "out.json")
+    for extra in ([], ["--whole"], ["--dof"]):
+        resp = tmp_path / f"resp{''.join(extra)}.rsp"
+        assert main(["play", "--drive", str(folder / "drive.drv"), "--out", str(resp), *extra]) == 0
+        played = io.read(resp)
+        assert played.metadata["time_type"] == "RESPONSE" and played.metadata["target"] == "target.h5"
+        if "--whole" in extra:
+            assert played.n_samples == io.read(folder / "drive.drv").n_samples
+            assert played.metadata["span_start"] == "1600"
+        else:
+            assert played.n_samples == target.n_samples         # same length, same start
+            # aligned sample for sample: the response correlates best with the target at lag 0
+            dofs = played if "--dof" in extra else dof_from_sensors(rigmod.load(), played)
+            t = np.asarray(target.data)
+            r = np.column_stack([dofs.column(n) for n in target.names])
+            r = r - r.mean(axis=0)
+            n = len(t)
+            score = {k: float(np.sum(t[max(0, -k):n - max(0, k)] * r[max(0, k):n - max(0, -k)]
+                                     / np.sum(t * t, axis=0)))
+                     for k in range(-40, 41)}
+            assert max(score, key=score.__getitem__) == 0
+        cmp_json = tmp_path / f"cmp{''.join(extra)}.json"
+        assert main(["compare", str(folder / "target.h5"), str(resp), "--json", str(cmp_json)]) == 0
+        got = _rows(cmp_json)
+        assert got.keys() == expected.keys()
+        worst = max(abs(got[k][m] - v) / max(1.0, abs(v)) for k, row in expected.items() for m, v in row.items())
+        print(f"\nplay {extra}: compare against replicate's verification rows, worst difference {worst:.2e}")
+        assert worst <= 1e-6
+
+
+def test_iterate_drive_out_writes_the_verified_drive_with_its_header(finished_run, tmp_path):
+    import shutil
+
+    from shakerlab.io.rpc3 import read_header
+
+    folder, _ = finished_run
+    run_path = tmp_path / "run.h5"
+    shutil.copyfile(folder / "run.h5", run_path)
+    out = tmp_path / "again.drv"
+    main(["iterate", str(run_path), "--max-iterations", "1", "--drive-out", str(out), "--json", str(tmp_path / "o.json")])
+    hdr = read_header(out)
+    assert hdr["DATA_TYPE"] == "FLOATING_POINT" and hdr["TIME_TYPE"] == "DRIVE"
+    assert hdr["SHAKERLAB_TARGET"] == "target.h5" and hdr["SHAKERLAB_SPAN_START"] == "1600"
+    np.testing.assert_array_equal(io.read(out).data, RunFile(run_path).verification().drive.data)
+
+
+def test_the_log_off_a_terminal_is_plain_lines_with_every_number_whole(finished_run):
+    folder, _ = finished_run
+    log = (folder / "log.txt").read_text()
+    lines = log.splitlines()
+    assert all(line.strip() for line in lines), "no empty lines"
+    assert "…" not in log
+    plays = [ln for ln in lines if ln.startswith("  play ")]
+    n_plays = int(plays[-1].split()[1].rstrip(":"))
+    assert len(plays) == n_plays                                  # one line per play
+    for stage in ("identification", "iteration", "verification"):
+        assert stage in lines
+    out = json.loads((folder / "out.json").read_text())
+    for row in out["dofs"] + out["channels"]:
+        for key, fmt in (("rms_error_ratio", ".4f"), ("energy_error_ratio", ".4g"), ("vdv_response", ".4g")):
+            assert format(row[key], fmt) in log
+
+
+@pytest.mark.parametrize("case", ["rate", "channels", "reach"])
+def test_a_refused_target_leaves_nothing_behind_and_speaks_cli(case, tmp_path):
+    base = short_target(tmp_path / "base.h5")
+    t = io.read(base)
+    base.unlink()
+    if case == "rate":
+        from shakerlab.signals import resample
+
+        t, needle = resample(t, 500.0), "pass --resample"
+    elif case == "channels":
+        t, needle = t.rename({"x": "ax"}), "unknown ['ax']"
+    else:
+        t, needle = t.with_data(t.data * 20), "beyond the rig's reach"
+    io.write(tmp_path / "t.rsp", t)
+    for command in ("replicate", "identify"):
+        proc = subprocess.run([sys.executable, "-m", "shakerlab", command, "--target", "t.rsp", "--json", "o.json"],
+                              capture_output=True, text=True, timeout=300, cwd=tmp_path)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and needle in lines[0] and lines[0].startswith("shakerlab: error: t.rsp: ")
+        assert "resample=True" not in lines[0]
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["t.rsp"]    # no run file, no folder, no JSON
+
+
+def test_the_engine_keeps_its_api_words(rig, tmp_path):
+    from shakerlab.drivers import open_backend
+    from shakerlab.twr.iteration import Replication
+
+    from shakerlab.errors import ReplicationError
+    from shakerlab.signals import resample
+
+    t = resample(io.read(short_target(tmp_path / "t.h5")), 500.0)
+    with pytest.raises(ReplicationError) as exc:
+        Replication(rig, open_backend("sim", rig), t)
+    assert "pass resample=True" in str(exc.value) and exc.value.fix is not None
+    assert exc.value.fix.option == "resample"
