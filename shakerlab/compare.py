@@ -186,18 +186,14 @@ def compare(target: TimeHistory, response: TimeHistory, *, rig: Rig | None = Non
                               fatigue=fatigue, comfort=comfort, wohler_exponent=wohler_exponent)
     got = set(wanted)
     sensors = tuple(rig.response_names) if rig is not None else ()
-    if rig is not None and got == set(sensors):
-        kind = "sensor"
-        sens_t, sens_r = target.select(sensors), response.select(sensors)
-        dof_t, dof_r = dof_from_sensors(rig, sens_t), dof_from_sensors(rig, sens_r)
-        return Comparison(sens_t, sens_r, indicators(sens_t, sens_r, **kw), indicators(dof_t, dof_r, **kw),
-                          span, kind)
-    if rig is not None and got == set(DOF_NAMES):
-        kind = "dof"
-        dof_t, dof_r = target.select(DOF_NAMES), response.select(DOF_NAMES)
-        sens_t, sens_r = sensors_from_dof(rig, dof_t), sensors_from_dof(rig, dof_r)
-        return Comparison(dof_t, dof_r, indicators(sens_t, sens_r, **kw), indicators(dof_t, dof_r, **kw),
-                          span, kind)
+    if rig is not None and got in (set(sensors), set(DOF_NAMES)):
+        # the replication's two views: the target's own channels and the other set through the transform
+        kind = "sensor" if got == set(sensors) else "dof"
+        own = sensors if kind == "sensor" else DOF_NAMES
+        convert = dof_from_sensors if kind == "sensor" else sensors_from_dof
+        t, r = target.select(own), response.select(own)
+        mine, other = indicators(t, r, **kw), indicators(convert(rig, t), convert(rig, r), **kw)
+        return Comparison(t, r, *((mine, other) if kind == "sensor" else (other, mine)), span, kind)
     dofs = None
     if rig is not None and set(sensors) <= got:
         dofs = indicators(dof_from_sensors(rig, target), dof_from_sensors(rig, response), **kw)

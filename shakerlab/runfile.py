@@ -25,7 +25,9 @@ Layout (``format = "shakerlab.run"``, ``format_version = 1``)::
                               (poses in the DOF space; optional), so that a resumed run
                               continues from it exactly, not through the forward kinematics
             /response         history group: the rig's response
-    /verification             attrs: indicators (JSON), converged, reason, timestamp
+    /verification             attrs: indicators (JSON: per-channel and per-DOF rows, the
+                              target's span in the drive "span": [first sample, samples],
+                              "band_hz"), converged, reason, timestamp
         /drive, /response     the final drive and its verification play
 
 A *history group* has attribute ``sample_rate`` (Hz) and dataset ``data``

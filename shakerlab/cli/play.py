@@ -33,6 +33,11 @@ response mean keeps genuine low-frequency content of the drive in the record.)
 platform (m/s^2, rad/s^2) through the rig's sensor transform
 (:func:`shakerlab.sensors.dof_from_sensors`) instead of the platform accelerometers;
 the payload's accelerometers, if any, follow unchanged.
+
+``--json PATH`` (schema): ``{"drive", "out", "backend", "rig": str, "n_samples": int,
+"sample_rate": Hz, "static_removed": bool, "dof": bool, "aligned": bool (the response is
+the target's span), "span": {"start", "samples"}|null (the span in the drive's header),
+"channels": [{"name", "unit", "rms"}]}``.
 """
 
 from __future__ import annotations

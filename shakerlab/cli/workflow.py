@@ -3,11 +3,16 @@
 ``replicate`` with no arguments is the main job: the bundled Leuven rig, the simulated
 backend and the bundled harvesting target (condition IX); it writes
 ``./shakerlab-run/`` (``run.h5``, ``drive.drv``, ``report/``) and prints the table.
-Exit status: 0 converged, 1 not converged (the reason is printed), 2 bad input.
+Exit status: 0 converged, 1 not converged (the reason is printed), 2 bad input. A target
+refused before identification (:func:`shakerlab.workflow.validate`) leaves nothing
+behind: no run file, no folder, no JSON. The drive file is the verified drive with its
+header (:func:`shakerlab.workflow.write_drive`, :mod:`shakerlab.io.header`), in any
+format (``--drive-out``); ``iterate --drive-out`` writes it likewise.
 
 ``--json PATH`` of replicate/iterate (schema): ``{"converged": bool, "reason": str,
 "iterations": int, "best_iteration": int, "band_hz": [lo, hi], "tolerance": float,
 "channels": [row], "dofs": [row], "run_file": str, "drive_file": str|null,
+"drive_header": {key: str}|null (the drive file's header, :mod:`shakerlab.io.header`),
 "report": str|null, "timings_s": {...}}`` with each row ``{"name", "unit",
 "rms_error_ratio" (sqrt(sum e^2/sum t^2)), "energy_error_ratio" (sum e^2/sum t^2, thesis
 eq. 7.3), "rms_response_ratio" (sqrt(sum r^2/sum t^2)), "response_energy_ratio" (sum
