@@ -23,7 +23,8 @@ class Fix:
 
     Attributes:
         option: the keyword, e.g. ``"resample"`` (a :class:`~shakerlab.twr.iteration.ReplicationOptions` field).
-        value: the value that fixes it (``True`` for a switch).
+        value: the value that fixes it (``True`` for a switch); an upper-case string is a
+            placeholder (``"HZ"``: some number of hertz).
         alternative: what else fixes it, in plain words (``"resample it"``), or ``""``.
     """
 
@@ -32,11 +33,20 @@ class Fix:
     alternative: str = ""
 
     def words(self, spell: Callable[[str, object], str | None] | None = None) -> str:
-        """``"<alternative>, or pass <option>"``; ``spell(option, value)`` gives an interface's
-        own spelling of the option (None: the API's ``option=value``)."""
-        how = spell(self.option, self.value) if spell is not None else None
-        how = how or f"{self.option}={self.value!r}"
+        """``"<alternative>, or pass <option>"``. ``spell(option, value)`` gives an interface's
+        own spelling of the option; None from it means the interface has no such option,
+        and only the alternative is said (the API's ``option=value`` when there is none)."""
+        api = f"{self.option}={self.value if _placeholder(self.value) else repr(self.value)}"
+        how = api if spell is None else spell(self.option, self.value)
+        if how is None:
+            if self.alternative:
+                return self.alternative
+            how = api
         return f"{self.alternative}, or pass {how}" if self.alternative else f"pass {how}"
+
+
+def _placeholder(value: object) -> bool:
+    return isinstance(value, str) and value.isupper()
 
 
 class ShakerlabError(Exception):

@@ -307,3 +307,17 @@ def test_the_engine_keeps_its_api_words(rig, tmp_path):
         Replication(rig, open_backend("sim", rig), t)
     assert "pass resample=True" in str(exc.value) and exc.value.fix is not None
     assert exc.value.fix.option == "resample"
+
+
+def test_file_errors_name_what_the_cli_user_can_do(tmp_path):
+    (tmp_path / "t.csv").write_text("x,y,z,roll,pitch,yaw\n" + "0,0,0,0,0,0\n" * 10)
+    (tmp_path / "t.dat").write_text("1 2 3\n")
+    for argv, needle in ((["replicate", "--target", "t.csv"], "add a '# sample_rate: HZ' line to the file"),
+                         (["info", "t.dat"], "name the file with a known suffix")):
+        proc = subprocess.run([sys.executable, "-m", "shakerlab", *argv], capture_output=True, text=True,
+                              timeout=120, cwd=tmp_path)
+        assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
+        assert "sample_rate=" not in proc.stderr and "format=" not in proc.stderr
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv", "t.dat"]
+    with pytest.raises(Exception, match=r"pass sample_rate=HZ"):      # the API's words
+        io.read(tmp_path / "t.csv")

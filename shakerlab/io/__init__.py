@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from shakerlab import atomic as _atomic
-from shakerlab.errors import SignalFileError
+from shakerlab.errors import Fix, SignalFileError
 from shakerlab.signals.history import TimeHistory
 from shakerlab.signals.units import is_known_unit, known_units
 
@@ -64,9 +64,8 @@ def format_for(path: str | os.PathLike[str], format: str | None = None) -> str:
             return name
     known = ", ".join(s for _m, sufs in FORMATS.values() for s in sufs)
     raise SignalFileError(
-        f"{os.fspath(path)}: cannot tell the format from suffix {suffix!r} "
-        f"(known: {known}); pass format="
-    )
+        f"{os.fspath(path)}: cannot tell the format from suffix {suffix!r} (known: {known})",
+        fix=Fix("format", "rpc3", "name the file with a known suffix"))
 
 
 def _module(name: str) -> Any:

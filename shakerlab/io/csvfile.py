@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shakerlab.errors import SignalError, SignalFileError
+from shakerlab.errors import Fix, SignalError, SignalFileError
 from shakerlab.io import atomic_path
 from shakerlab.signals.history import Channel, TimeHistory
 
@@ -159,9 +159,8 @@ def read(
         rate = float(hint)
     else:
         raise SignalFileError(
-            f"{name}: no time column (first column {header[0]!r}) and no sample rate; "
-            "pass sample_rate= or add a '# sample_rate: HZ' line"
-        )
+            f"{name}: no time column (first column {header[0]!r}) and no sample rate",
+            fix=Fix("sample_rate", "HZ", "add a '# sample_rate: HZ' line to the file"))
     descriptions = {
         key[len(_DESC_PREFIX):]: metadata.pop(key)
         for key in list(metadata)
@@ -184,9 +183,8 @@ def _rate_from_time(t: np.ndarray, name: str, first_line: int, given: float | No
     if t.size < 2:
         if given is None:
             raise SignalFileError(
-                f"{name}: a time column with fewer than two samples gives no rate; pass "
-                "sample_rate="
-            )
+                f"{name}: a time column with fewer than two samples gives no rate",
+                fix=Fix("sample_rate", "HZ", "add a '# sample_rate: HZ' line to the file"))
         return float(given)
     span = t[-1] - t[0]
     if not span > 0:
