@@ -148,6 +148,7 @@ def test_sigkill_during_iteration_3_then_resume_keeps_earlier_iterations(tmp_pat
     (["replicate", "--target", "/nonexistent/target.rsp"], "/nonexistent/target.rsp"),
     (["replicate", "--backend", "warp-drive"], "warp-drive"),
     (["check-drive", "/nonexistent.drv"], "/nonexistent.drv"),
+    (["replicate", "--drive-out", "/nonexistent/drive.drv"], "folder /nonexistent does not exist"),
 ])
 def test_cli_bad_input_is_one_line_without_traceback(argv, needle):
     proc = subprocess.run([sys.executable, "-m", "shakerlab", *argv], capture_output=True, text=True, timeout=120)

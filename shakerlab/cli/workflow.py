@@ -103,6 +103,17 @@ def _target(args: argparse.Namespace) -> Any:
     return default_target() if args.target is None else io.read(args.target)
 
 
+def _check_drive_out(path: Path, run_folder: Path) -> None:
+    """A drive file that could not be written fails before anything is played."""
+    from shakerlab import io
+    from shakerlab.errors import ShakerlabError
+
+    io.format_for(path)
+    folder = path.parent
+    if folder != run_folder and not folder.is_dir():
+        raise ShakerlabError(f"--drive-out {path}: folder {folder} does not exist")
+
+
 def _validated(session: Any, args: argparse.Namespace) -> Any:
     """The session's replication after the checks that need no rig time; a refused target
     is reported with the target file's name, before anything is opened or written."""
@@ -122,7 +133,6 @@ def _settings(args: argparse.Namespace, rig: Any) -> dict[str, Any]:
 
 
 def replicate_command(args: argparse.Namespace) -> int:
-    from shakerlab import io
     from shakerlab import rig as rigmod
     from shakerlab.drivers import backend_class
     from shakerlab.runfile import RunFile
@@ -135,7 +145,7 @@ def replicate_command(args: argparse.Namespace) -> int:
     run_path = Path(args.out) if args.out else DEFAULT_OUT / "run.h5"
     folder = run_path.parent
     drive_path = Path(args.drive_out) if args.drive_out else folder / "drive.drv"
-    io.format_for(drive_path)     # an unknown drive format fails before anything is played
+    _check_drive_out(drive_path, folder)
     session = _session(args, rig, target, options)
     rep = _validated(session, args)
     with session.backend:
@@ -167,7 +177,6 @@ def identify_command(args: argparse.Namespace) -> int:
 def iterate_command(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from shakerlab import io
     from shakerlab.errors import ShakerlabError
     from shakerlab.runfile import RunFile
     from shakerlab.workflow import Session, continue_run, options_from_dict, write_drive
@@ -176,7 +185,7 @@ def iterate_command(args: argparse.Namespace) -> int:
     if not path:
         raise ShakerlabError("iterate: give a run file (RUN.h5) or --resume RUN.h5")
     if args.drive_out:
-        io.format_for(args.drive_out)   # an unknown drive format fails before anything is played
+        _check_drive_out(Path(args.drive_out), Path(path).parent)
     run = RunFile(path)
     rig = run.load_rig()
     settings = run.settings()
