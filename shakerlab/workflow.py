@@ -162,12 +162,13 @@ def check_reach(rep: Replication) -> None:
     The engine's initial drive (eq. 7.1) of the target at :data:`REACH_CHECK_LEVEL` of
     its level is computed through the rig file's nominal model
     (:meth:`shakerlab.twr.space.Space.prior`: servo lag, rigid platform, tilted gravity)
-    and checked against the envelope, as the engine checks every drive; the nominal
-    model asks for a few per cent more drive than the identified one, hence the margin.
-    Measured on the Leuven rig: the bundled targets pass up to 2.5x their level (IX,
-    XIV) and 2x (XVIII); IX at 3x and XVIII at 2.5x are refused, and the engine refuses
-    them too after identification (its initial drive 7 % and 0.5 % over a leg's
-    velocity limit).
+    and checked against the envelope, as the engine checks every drive. The margin is
+    there because the nominal model is not the rig: on the simulated Leuven rig, XVIII at
+    2x its level gives an initial drive 1 % over a leg's velocity limit on the nominal
+    model at full level and one within it on the identified model. Measured there: the
+    bundled targets pass up to 2.5x their level (IX, XIV) and 2x (XVIII); IX at 3x and
+    XVIII at 2.5x are refused, and the engine refuses them too after identification
+    (its initial drive 7 % and 0.5 % over a leg's velocity limit).
 
     Raises:
         ReplicationError: naming the leg, the limit, the excess and the time in the target.

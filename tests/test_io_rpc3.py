@@ -456,3 +456,13 @@ def test_span_and_band_in_a_header_are_checked(rig) -> None:  # type: ignore[no-
         assert str(exc.value).startswith("d.drv: ")
     with pytest.raises(SignalFileError, match="band_hz"):
         band_of({"band_hz": "40 0.3"})
+
+
+def test_a_long_or_non_latin_target_name_never_stops_a_drive(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    drive = _drive(rig)
+    md = dict(drive.metadata, target="Fahrt_测试_" + "x" * 120 + ".rsp")
+    io.write(tmp_path / "d.drv", drive.with_metadata(md))
+    name = io.read(tmp_path / "d.drv").metadata["target"]
+    assert len(name) == 96 and name.endswith("x.rsp")        # the record's 96 bytes, the end kept
+    io.write(tmp_path / "e.drv", drive.with_metadata(dict(md, target="Fahrt_测试.rsp")))
+    assert io.read(tmp_path / "e.drv").metadata["target"] == "Fahrt_??.rsp"

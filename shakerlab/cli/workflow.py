@@ -34,7 +34,8 @@ from shakerlab.cli.console import RichProgress, make_console, print_indicator_ta
 def register(sub: Any) -> None:
     p = sub.add_parser("replicate", help="identify the rig, iterate drives to tolerance, verify (the main job)")
     add_rig_argument(p)
-    p.add_argument("--target", default=None, help="target file (default: bundled condition IX)")
+    p.add_argument("--target", default=None,
+                   help="target file, or bundled:IX (XIV, XVIII); default: bundled condition IX")
     add_backend_arguments(p)
     p.add_argument("--out", default=None, help="run file (default: shakerlab-run/run.h5)")
     p.add_argument("--drive-out", default=None, help="final drive file (default: beside the run file, drive.drv)")
@@ -97,10 +98,10 @@ def _options(args: argparse.Namespace) -> Any:
 
 
 def _target(args: argparse.Namespace) -> Any:
-    from shakerlab import io
+    from shakerlab.cli.compare import read_target
     from shakerlab.workflow import default_target
 
-    return default_target() if args.target is None else io.read(args.target)
+    return default_target() if args.target is None else read_target(args.target)
 
 
 def _check_drive_out(path: Path, run_folder: Path) -> None:
@@ -123,7 +124,7 @@ def _validated(session: Any, args: argparse.Namespace) -> Any:
     try:
         return validate(session)
     except ShakerlabError as exc:
-        exc.args = (f"{args.target or 'bundled target IX'}: {exc.args[0]}", *exc.args[1:])
+        exc.args = (f"{args.target or 'bundled:IX'}: {exc.args[0]}", *exc.args[1:])
         raise
 
 

@@ -525,7 +525,9 @@ def write(
         params[f"MAP.CHAN_{i}"] = str(i)
     for key, rpc_key in RPC3_KEYS.items():
         if key != TIME_TYPE and key in md:
-            params[rpc_key] = md[key]
+            # descriptive values (a target's file name) must never stop a drive from being
+            # written: non-latin-1 characters become '?', a long name keeps its last 96 bytes
+            params[rpc_key] = md[key].encode("latin-1", "replace")[-VALUE_BYTES:].decode("latin-1")
     for key, value in kept.items():
         if key in params or key in _STRUCTURAL or key in RPC3_KEYS or _STRUCTURAL_CHAN.match(key):
             continue
