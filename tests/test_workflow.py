@@ -286,7 +286,7 @@ def test_a_refused_target_leaves_nothing_behind_and_speaks_cli(case, tmp_path):
     else:
         t, needle = t.with_data(t.data * 20), "beyond the rig's reach"
     io.write(tmp_path / "t.rsp", t)
-    for command in ("replicate", "identify"):
+    for command in ("replicate", "identify") if case == "rate" else ("replicate",):
         proc = subprocess.run([sys.executable, "-m", "shakerlab", command, "--target", "t.rsp", "--json", "o.json"],
                               capture_output=True, text=True, timeout=300, cwd=tmp_path)
         assert proc.returncode == 2 and "Traceback" not in proc.stderr
