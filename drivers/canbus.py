@@ -14,12 +14,19 @@ the rig file's ``hardware.daq_port``.
 Sequence
 --------
 open
+    read each node's EDS (rig file ``valve_eds``) and check it has the objects of the
+    valve profile (``valve_profile``) with the types the host uses, and that the PDO
+    layout this EDS allows fits the bus at the rig's rate (:func:`.cia408.max_rate`);
     connect; wait for each node's boot-up / heartbeat; SDO-check the device type (CiA
-    408); SDO-configure heartbeat (0x1017), SYNC counter (0x1019), RPDO1 (setpoint frame,
-    dummy-mapped slot, synchronous, deadline = ``rpdo_timeout``, 40 ms), RPDO2 (broadcast control
-    word), TPDO1 (status, actual, counter every 2nd SYNC, staggered), device mode 1 (bus),
-    control mode 9 (axis position), hold setpoint 0 (home), stop-trajectory limits; NMT
-    start; control word DISABLED. The DAQ is asked for its channels and resolution.
+    408), the identity against the EDS and every needed object on the device itself
+    (present, of the EDS's size); read the position scaling (unit, prefix) of the
+    standard profile; SDO-configure heartbeat (0x1017), SYNC counter (0x1019), RPDO1
+    (setpoint frame, dummy-mapped slot, synchronous, deadline = ``rpdo_timeout``, 40 ms),
+    RPDO2 (broadcast control word), TPDO1 (status, actual every 2nd SYNC, staggered),
+    device mode 1 (bus), control mode 9 (axis position), hold setpoint 0 (home), the
+    stop-trajectory limits where the EDS has them; NMT start; control word DISABLED.
+    Every refusal is one line naming the node, the object and the mismatch. The DAQ is
+    asked for its channels and resolution.
 arm
     control word HOLD, then ACTIVE (each checked by SDO reading 0x6041); DAQ START on
     the external (SYNC) trigger; paced: the cycle transmitter starts (SYNC + setpoints
@@ -49,6 +56,7 @@ import struct
 import threading
 import time
 import uuid
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -63,7 +71,7 @@ from shakerlab.drivers.errors import (
     RigTimeoutError,
 )
 from shakerlab.drivers.streaming import CycleTransmitter, thread_boost
-from shakerlab.drivers.virtual import LOCKSTEP, PACED, check_clock
+from shakerlab.drivers.virtual import LOCKSTEP, PACED, check_clock, send_frame
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -79,6 +87,10 @@ EMCY_MEANING = {
     0x8200: "PDO configuration error",
 }
 _channel_ids = itertools.count(1)
+
+#: NMT states in a heartbeat (CiA 301)
+NMT_STATE_NAMES = {c4.NMT_STATE_BOOTUP: "BOOTUP", c4.NMT_STATE_STOPPED: "STOPPED",
+                   c4.NMT_STATE_OPERATIONAL: "OPERATIONAL", c4.NMT_STATE_PREOPERATIONAL: "PRE-OPERATIONAL"}
 
 
 def bus_config(rig: Rig, *, interface: str | None = None, channel: Any = None,
@@ -117,7 +129,6 @@ class _NodeView:
         self.name = name
         self.status = 0
         self.actual = 0
-        self.counter = 0
         self.tpdo_time = -1.0
         self.tpdos = 0
         self.heartbeat_time: float | None = None
@@ -145,6 +156,12 @@ class CanRig(RigInterface):
         daq_error_limit: corrupt + lost + duplicated DAQ frames tolerated per stream.
         window: lockstep cycles in flight before waiting for responses.
         settle_time: s the rig is left to settle at home after a stop.
+        valve_profile: ``"cia408"`` or ``"shakerlab16"`` (default: the rig file's).
+        valve_eds: EDS path(s) of the nodes, one for all or six (default: the rig file's;
+            virtual: the virtual valve's own when the rig file names none).
+        sdo_timeout: s an SDO request may wait for its response (canopen's default is 0.3 s).
+        valve_network: virtual only: the factory of the valve devices, called like
+            :class:`~.virtual.VirtualValveNetwork` (tests plug an independent emulation in).
     """
 
     name = "can"
@@ -155,7 +172,8 @@ class CanRig(RigInterface):
                  buffer_ahead: float = 0.25, heartbeat_period: float = 0.1, heartbeat_timeout: float = 0.35,
                  rpdo_timeout: float = 0.04, daq_error_limit: int = 10, window: int = 32,
                  settle_timeout: float = 10.0, settle_time: float = 0.3,
-                 node_ids: list[int] | None = None) -> None:
+                 node_ids: list[int] | None = None, valve_profile: str | None = None,
+                 valve_eds: Any = None, sdo_timeout: float = 1.0, valve_network: Any = None) -> None:
         super().__init__(rig)
         self.virtual = bool(virtual)
         self.clock = check_clock(clock) if self.virtual else PACED
@@ -165,7 +183,7 @@ class CanRig(RigInterface):
         self.seed = int(seed)
         if self.virtual:
             self.bus_settings: dict[str, Any] = {"interface": "virtual", "channel": f"shakerlab-can-{next(_channel_ids)}-"
-                                 f"{uuid.uuid4().hex[:8]}", "bitrate": bitrate or rig.hardware.can_bitrate}
+                                 f"{uuid.uuid4().hex[:8]}", "bitrate": int(bitrate or rig.hardware.can_bitrate)}
         else:
             self.bus_settings = bus_config(rig, interface=interface, channel=channel, bitrate=bitrate)
         self.daq_port = daq_port if daq_port is not None else rig.hardware.daq_port
@@ -183,9 +201,18 @@ class CanRig(RigInterface):
         self.window = max(1, min(int(window), 100))
         self.settle_timeout = float(settle_timeout)
         self.settle_time = float(settle_time)
-        self.layout = c4.PdoLayout()
-        self.codec = c4.PositionCodec.for_rig(rig)
+        name = valve_profile if valve_profile is not None else rig.hardware.valve_profile
+        try:
+            self.profile = c4.PROFILES[name]
+        except KeyError:
+            raise RigInterfaceError(f"valve profile {name!r} is not one of {', '.join(c4.PROFILES)}") from None
+        self.eds_paths = self._eds_paths(valve_eds)
+        self.valve_network = valve_network
+        self.sdo_timeout = float(sdo_timeout)
         self.fs = float(rig.sample_rate)
+        self.layout = c4.PdoLayout(self.profile)
+        #: per leg: counts <-> m of its setpoint and actual value (the device's scale, read at open)
+        self.codecs = [c4.PositionCodec.for_rig(rig)] * 6
         env = rig.envelope
         self.transmitter = CycleTransmitter(self._send_cycle, sample_rate=self.fs,
                                             max_velocity=env.max_velocity, max_acceleration=env.max_acceleration)
@@ -203,6 +230,7 @@ class CanRig(RigInterface):
         self._resp = np.zeros((self._cap, len(rig.response_names)))
         self._have = np.zeros(self._cap, dtype=bool)
         self._daq_last = -1
+        self._daq_wake = 0              #: the DAQ frame a waiting thread is woken for
         self._daq_cond = threading.Condition()
         self._in_lsb: FloatArray = np.ones(len(rig.response_names))
         self._estop = threading.Event()
@@ -215,6 +243,125 @@ class CanRig(RigInterface):
         self._stream_health: dict[str, Any] = {}
         self._counter_lock = threading.Lock()
         self._rx_realtime = False
+        self.eds: list[Any] = []
+
+    def _eds_paths(self, given: Any) -> list[Path]:
+        """One EDS path per node: the argument, the rig file's, or (virtual only) the virtual valve's."""
+        from shakerlab.drivers.virtual import VALVE_EDS
+
+        if given is None:
+            paths = list(self.rig.hardware.valve_eds)
+        elif isinstance(given, (str, Path)):
+            paths = [Path(given)] * 6
+        else:
+            paths = [Path(p) for p in given]
+        if not paths and self.virtual:
+            paths = [VALVE_EDS] * 6
+        if len(paths) != 6:
+            raise RigInterfaceError(f"{self.rig.source}: hardware.valve_eds: name the EDS (CiA 306) of the valve "
+                                    "nodes (one path for all, or six)")
+        return paths
+
+    def _read_eds(self) -> list[list[str]]:
+        """Read every node's EDS, choose the PDO layout they allow; per node, what does not fit the profile."""
+        self.eds = []
+        shared = True
+        for v, path in zip(self.views, self.eds_paths, strict=True):
+            try:
+                od = c4.load_eds(path, v.id)
+            except ValueError as exc:
+                raise RigInterfaceError(f"{v.label()}: {exc}") from None
+            self.eds.append(od)
+            # shared setpoint frames need the device to skip the other legs' slots
+            shared = shared and c4.eds_entry(od, self.profile.dummy >> 16, 0) is not None
+        self.layout = c4.PdoLayout(self.profile, shared=shared)
+        return [c4.check_eds(od, self.profile, self.layout) for od in self.eds]
+
+    def _plan(self) -> None:
+        """Read and check the EDS of every node; choose the PDO layout and check it fits the bus.
+
+        Raises RigInterfaceError (one line: node, file, object, mismatch) before the bus is used.
+        """
+        for v, path, problems in zip(self.views, self.eds_paths, self._read_eds(), strict=True):
+            if problems:
+                raise RigInterfaceError(f"{v.label()}: EDS {path}: {problems[0]} for valve profile "
+                                        f"{self.profile.name!r}" + (f" (and {len(problems) - 1} more)"
+                                                                    if len(problems) > 1 else ""))
+        bitrate = float(self.bus_settings.get("bitrate") or 1e6)
+        load = c4.bus_load(self.layout, rate=self.fs, bitrate=bitrate, heartbeat_period=self.heartbeat_period)
+        if load["load"] > c4.MAX_BUS_LOAD:
+            top = c4.max_rate(self.layout, bitrate=bitrate, heartbeat_period=self.heartbeat_period)
+            how = ("setpoint frames per node (the EDS has no INT32 dummy mapping, [DummyUsage] Dummy0004)"
+                   if not self.layout.shared else "shared setpoint frames")
+            raise RigInterfaceError(
+                f"{self.rig.source}: valve profile {self.profile.name!r} with {how} needs "
+                f"{load['load']:.1%} of {bitrate / 1e6:g} Mbit/s at {self.fs:g} Hz (limit "
+                f"{c4.MAX_BUS_LOAD:.0%}); this bus carries it up to {top:.0f} Hz: choose rig.sample_rate <= "
+                f"{top:.0f} Hz, a higher hardware.can_bitrate, or valves with INT32 dummy mapping")
+
+    # ============================================================ probe
+    def probe(self, *, listen: float = 0.3) -> list[dict[str, Any]]:
+        """Every node's identity, profile, NMT and device state, and the EDS checks -- nothing moves.
+
+        Opens the bus (and, virtual, the devices), listens ``listen`` s for heartbeats and
+        reads by SDO only: 0x1000, 0x1017, 0x1018:1-4, 0x6041, 0x6042, 0x6043, then the
+        live object check of :meth:`_check_device`. No NMT command, control word or PDO is
+        sent. The backend must be closed; it is closed again afterwards.
+        """
+        if self.state is not RigState.CLOSED:
+            raise RigInterfaceError("probe a closed backend (it would reconfigure an open bus)")
+        eds_problems = self._read_eds()
+        out: list[dict[str, Any]] = []
+        try:
+            if self.virtual:
+                self._start_virtual()
+            self._connect()
+            time.sleep(listen)
+            for v, problems in zip(self.views, eds_problems, strict=True):
+                out.append(self._probe_node(v, problems))
+        finally:
+            self._disconnect()
+        return out
+
+    def _probe_node(self, v: _NodeView, eds_problems: list[str]) -> dict[str, Any]:
+        import canopen
+
+        info: dict[str, Any] = {"node": v.id, "leg": v.name, "eds": str(self.eds_paths[v.leg]),
+                                "eds_problems": eds_problems,
+                                "heartbeat_state": NMT_STATE_NAMES.get(v.nmt_state) if v.heartbeat_time else None}
+        sdo = self._remote[v.id].sdo
+
+        def read(index: int, sub: int, fmt: str) -> int | None:
+            try:
+                return int(struct.unpack(fmt, bytes(sdo.upload(index, sub))[:struct.calcsize(fmt)])[0])
+            except (canopen.SdoAbortedError, struct.error):
+                return None
+
+        try:
+            dtype = read(c4.DEVICE_TYPE, 0, "<I")
+        except canopen.SdoCommunicationError:
+            info.update(responds=False, problem="no SDO response (node id, bitrate, termination, power?)")
+            return info
+        info["responds"] = True
+        info["device_type"] = None if dtype is None else f"0x{dtype:08X}"
+        info["device_profile"] = None if dtype is None else dtype & 0xFFFF
+        info["identity"] = {name: read(c4.IDENTITY, sub, "<I")
+                            for sub, name in ((1, "vendor_id"), (2, "product_code"), (3, "revision"), (4, "serial"))}
+        info["heartbeat_ms"] = read(c4.HEARTBEAT_PRODUCER_TIME, 0, "<H")
+        sw = read(c4.STATUS_WORD, 0, "<H")
+        info["status_word"] = None if sw is None else f"0x{sw:04X}"
+        try:
+            info["device_state"] = None if sw is None else c4.decode_status_word(sw).value
+        except ValueError as exc:
+            info["device_state"] = str(exc)
+        info["device_mode"] = read(c4.DEVICE_MODE, 0, "<b")
+        info["control_mode"] = read(c4.CONTROL_MODE, 0, "<b")
+        try:
+            self._check_device(v)
+            info["problem"] = eds_problems[0] if eds_problems else None
+        except RigInterfaceError as exc:
+            info["problem"] = str(exc).split(": ", 1)[-1]
+        return info
 
     # ============================================================ clock
     def _now(self) -> float:
@@ -230,29 +377,11 @@ class CanRig(RigInterface):
 
     # ============================================================ open / close
     def _open(self) -> None:
-        import can
-        import canopen
-
         try:
+            self._plan()
             if self.virtual:
                 self._start_virtual()
-            try:
-                self._bus = can.Bus(**self.bus_settings)
-            except (can.CanError, ValueError, OSError) as exc:
-                raise RigInterfaceError(f"CAN bus {self.bus_settings}: cannot open: {exc}") from None
-            net = canopen.Network(self._bus)
-            od = c4.object_dictionary()
-            for v in self.views:
-                node = canopen.RemoteNode(v.id, od)
-                net.add_node(node)
-                self._remote[v.id] = node
-                node.emcy.add_callback(self._emcy_handler(v))
-                net.subscribe(c4.HEARTBEAT_BASE + v.id, self._heartbeat_handler(v))
-                net.subscribe(c4.TPDO1_BASE + v.id, self._on_tpdo)
-            net.connect()
-            self._network = net
-            for v in self.views:
-                v.heartbeat_time = None
+            self._connect()
             self._broadcast_nmt(c4.NMT_RESET_COMMUNICATION)
             self._wait_heartbeats(5.0)
             for v in self.views:
@@ -276,6 +405,34 @@ class CanRig(RigInterface):
             self._close()
             raise
 
+    def _connect(self) -> None:
+        """Open the bus (python-can, the settings unchanged) and the CANopen network over it."""
+        import can
+        import canopen
+
+        try:
+            if self.virtual:
+                from shakerlab.drivers.virtual import VirtualCanBus
+
+                self._bus = VirtualCanBus(channel=self.bus_settings["channel"])
+            else:
+                self._bus = can.Bus(**self.bus_settings)
+        except (can.CanError, ValueError, OSError) as exc:
+            raise RigInterfaceError(f"CAN bus {self.bus_settings}: cannot open: {exc}") from None
+        net = canopen.Network(self._bus)
+        for v, od in zip(self.views, self.eds, strict=True):
+            node = canopen.RemoteNode(v.id, od)
+            node.sdo.RESPONSE_TIMEOUT = self.sdo_timeout
+            net.add_node(node)
+            self._remote[v.id] = node
+            node.emcy.add_callback(self._emcy_handler(v))
+            net.subscribe(c4.HEARTBEAT_BASE + v.id, self._heartbeat_handler(v))
+            net.subscribe(c4.TPDO1_BASE + v.id, self._on_tpdo)
+        net.connect()
+        self._network = net
+        for v in self.views:
+            v.heartbeat_time = None
+
     def _daq_path(self) -> str:
         if self.virtual:
             return self.virtual_daq.port
@@ -287,9 +444,9 @@ class CanRig(RigInterface):
         self.physics = VirtualPhysics(self.rig, payload=self.payload, seed=self.seed)
         self.physics.reset()
         self.virtual_daq = VirtualDaq(self.rig, self.physics, clock=self.clock, outputs=False).start()
-        self.valves = VirtualValveNetwork(self.rig, self.physics, channel=self.bus_settings["channel"],
-                                          clock=self.clock, node_ids=self.node_ids, daq=self.virtual_daq,
-                                          layout=self.layout).start()
+        factory = self.valve_network or VirtualValveNetwork
+        self.valves = factory(self.rig, self.physics, channel=self.bus_settings["channel"], clock=self.clock,
+                              node_ids=self.node_ids, daq=self.virtual_daq).start()
 
     def _close(self) -> None:
         self.transmitter.stop()
@@ -298,9 +455,14 @@ class CanRig(RigInterface):
                 self._control(c4.DeviceState.HOLD)
             except Exception:  # noqa: BLE001 - closing must not raise
                 pass
+        self._disconnect()
+
+    def _disconnect(self) -> None:
+        """Close the network and the bus, the DAQ client and the virtual devices (sends nothing)."""
+        if self._network is not None:
             try:
                 self._network.disconnect()
-            except Exception:  # noqa: BLE001
+            except Exception:  # noqa: BLE001 - closing must not raise
                 pass
             self._network = None
             self._bus = None
@@ -350,18 +512,75 @@ class CanRig(RigInterface):
             raise RigInterfaceError(f"{v.label()}: SDO read 0x{index:04X}:{sub}: {exc}") from None
         return int(struct.unpack(fmt, data[:struct.calcsize(fmt)])[0])
 
-    def _configure(self, v: _NodeView) -> None:
+    def _sdo_try(self, v: _NodeView, index: int, sub: int) -> bytes | str:
+        """The raw bytes of ``index:sub`` on the device, or why it could not be read."""
+        import canopen
+
+        try:
+            return bytes(self._remote[v.id].sdo.upload(index, sub))
+        except canopen.SdoAbortedError as exc:
+            return f"SDO abort 0x{exc.code:08X}"
+        except canopen.SdoCommunicationError as exc:
+            raise RigInterfaceError(f"{v.label()}: SDO read 0x{index:04X}:{sub}: {exc}") from None
+
+    def _check_device(self, v: _NodeView) -> None:
+        """The live device against its EDS and the profile: device type, identity, every needed
+        object present with the EDS's size, and (standard profile) the position scaling."""
         dtype = self._sdo_read(v, c4.DEVICE_TYPE, 0, "<I")
         if dtype & 0xFFFF != c4.DEVICE_PROFILE_408:
-            raise RigInterfaceError(f"{v.label()}: device type 0x{dtype:08X} is not a CiA 408 device")
+            raise RigInterfaceError(f"{v.label()}: device type 0x{dtype:08X} (object 0x1000) is profile "
+                                    f"{dtype & 0xFFFF}, not a CiA 408 device")
+        od = self.eds[v.leg]
+        path = self.eds_paths[v.leg]
+        for sub, what in ((1, "vendor-ID"), (2, "product code")):
+            var = c4.eds_entry(od, c4.IDENTITY, sub)
+            if var is None or var.default is None:
+                continue
+            got = self._sdo_try(v, c4.IDENTITY, sub)
+            if isinstance(got, bytes) and len(got) >= 4:
+                live = struct.unpack_from("<I", got)[0]
+                if live != int(var.default):
+                    raise RigInterfaceError(f"{v.label()}: object 0x1018:{sub} ({what}) is 0x{live:08X} on the "
+                                            f"device, 0x{int(var.default):08X} in its EDS {path}")
+        for need in c4.required_objects(self.profile):
+            var = c4.eds_entry(od, need.index, need.sub)
+            if var is None or not var.readable:
+                continue
+            got = self._sdo_try(v, need.index, need.sub)
+            size = c4.data_type_size(need.data_type)
+            if isinstance(got, str):
+                raise RigInterfaceError(f"{v.label()}: object {need.label} ({need.name}) is in the EDS but not "
+                                        f"on the device ({got})")
+            if len(got) != size:
+                raise RigInterfaceError(f"{v.label()}: object {need.label} ({need.name}) has {len(got)} bytes on "
+                                        f"the device, its EDS says {c4.DATA_TYPE_NAMES[need.data_type]} ({size})")
+        if self.profile.scale == "device":
+            codecs = []
+            for index in (self.profile.setpoint[0], self.profile.actual[0]):
+                unit = self._sdo_read(v, index, 2, "<B")
+                prefix = self._sdo_read(v, index, 3, "<b")
+                try:
+                    codecs.append(c4.PositionCodec.from_unit(unit, prefix, self.profile.bits))
+                except ValueError as exc:
+                    raise RigInterfaceError(f"{v.label()}: object 0x{index:04X}:2/3 (unit, prefix): {exc}") from None
+            if codecs[0] != codecs[1]:
+                raise RigInterfaceError(f"{v.label()}: setpoint and actual value scales differ "
+                                        f"({codecs[0].lsb:g} m, {codecs[1].lsb:g} m per count)")
+            self.codecs[v.leg] = codecs[0]
+
+    def _configure(self, v: _NodeView) -> None:
+        self._check_device(v)
         env = self.rig.envelope
         lay = self.layout
         frame, _ = lay.slot(v.leg)
+        cob = lay.cob_id(frame)
+        ctrl = self.profile.control_cob_id
         w = self._sdo_write
         w(v, c4.HEARTBEAT_PRODUCER_TIME, 0, "<H", int(round(self.heartbeat_period * 1000)))
-        w(v, c4.SYNC_COUNTER_OVERFLOW, 0, "<B", c4.SYNC_COUNTER_MAX)
-        # RPDO1: the shared setpoint frame, this node's slot, synchronous, deadline monitored
-        w(v, c4.RPDO_COMM, 1, "<I", 0x80000000 | c4.SETPOINT_COB_IDS[frame])
+        if c4.eds_entry(self.eds[v.leg], c4.SYNC_COUNTER_OVERFLOW, 0) is not None:
+            w(v, c4.SYNC_COUNTER_OVERFLOW, 0, "<B", c4.SYNC_COUNTER_MAX)
+        # RPDO1: the setpoint frame, this node's slot, synchronous, deadline monitored
+        w(v, c4.RPDO_COMM, 1, "<I", 0x80000000 | cob)
         w(v, c4.RPDO_MAP, 0, "<B", 0)
         mapping = lay.rpdo_mapping(v.leg)
         for i, entry in enumerate(mapping, start=1):
@@ -369,20 +588,21 @@ class CanRig(RigInterface):
         w(v, c4.RPDO_MAP, 0, "<B", len(mapping))
         w(v, c4.RPDO_COMM, 2, "<B", 1)
         w(v, c4.RPDO_COMM, 5, "<H", int(round(self.rpdo_timeout * 1000)))
-        w(v, c4.RPDO_COMM, 1, "<I", c4.SETPOINT_COB_IDS[frame])
+        w(v, c4.RPDO_COMM, 1, "<I", cob)
         # RPDO2: the broadcast control word, event-driven
-        w(v, c4.RPDO_COMM + 1, 1, "<I", 0x80000000 | c4.CONTROL_COB_ID)
+        w(v, c4.RPDO_COMM + 1, 1, "<I", 0x80000000 | ctrl)
         w(v, c4.RPDO_MAP + 1, 0, "<B", 0)
         w(v, c4.RPDO_MAP + 1, 1, "<I", c4.CONTROL_MAPPING[0])
         w(v, c4.RPDO_MAP + 1, 0, "<B", 1)
         w(v, c4.RPDO_COMM + 1, 2, "<B", 255)
-        w(v, c4.RPDO_COMM + 1, 1, "<I", c4.CONTROL_COB_ID)
-        # TPDO1: status, actual, counter; every 2nd SYNC, staggered
+        w(v, c4.RPDO_COMM + 1, 1, "<I", ctrl)
+        # TPDO1: status, actual (counter); every 2nd SYNC, staggered
         w(v, c4.TPDO_COMM, 1, "<I", 0x80000000 | (c4.TPDO1_BASE + v.id))
         w(v, c4.TPDO_MAP, 0, "<B", 0)
-        for i, entry in enumerate(c4.TPDO1_MAPPING, start=1):
+        tmap = self.profile.tpdo_mapping
+        for i, entry in enumerate(tmap, start=1):
             w(v, c4.TPDO_MAP, i, "<I", entry)
-        w(v, c4.TPDO_MAP, 0, "<B", len(c4.TPDO1_MAPPING))
+        w(v, c4.TPDO_MAP, 0, "<B", len(tmap))
         w(v, c4.TPDO_COMM, 2, "<B", lay.every)
         w(v, c4.TPDO_COMM, 6, "<B", lay.tpdo_start(v.leg))
         w(v, c4.TPDO_COMM, 1, "<I", c4.TPDO1_BASE + v.id)
@@ -390,14 +610,16 @@ class CanRig(RigInterface):
         w(v, c4.DEVICE_MODE, 0, "<b", c4.DEVICE_MODE_BUS)
         w(v, c4.CONTROL_MODE, 0, "<b", c4.CONTROL_MODE_AXIS_POSITION)
         w(v, c4.AXIS_POSITION_HOLD_SETPOINT, 1, "<i", 0)
-        w(v, c4.STOP_TRAJECTORY, 1, "<I", int(0.5 * float(np.min(env.max_velocity)) * 1e6))
-        w(v, c4.STOP_TRAJECTORY, 2, "<I", int(0.5 * env.max_acceleration * 1e3))
+        if c4.eds_entry(self.eds[v.leg], c4.STOP_TRAJECTORY, 2) is not None:
+            # manufacturer-specific (0x2100): only a device that documents it gets it
+            w(v, c4.STOP_TRAJECTORY, 1, "<I", int(0.5 * float(np.min(env.max_velocity)) * 1e6))
+            w(v, c4.STOP_TRAJECTORY, 2, "<I", int(0.5 * env.max_acceleration * 1e3))
 
     def _broadcast_nmt(self, command: int) -> None:
         self._send(c4.NMT_COB_ID, bytes([command, 0]))
 
     def _control(self, target: c4.DeviceState, *, reset: bool = False) -> None:
-        self._send(c4.CONTROL_COB_ID, struct.pack("<H", c4.control_word(target, reset=reset)))
+        self._send(self.profile.control_cob_id, struct.pack("<H", c4.control_word(target, reset=reset)))
 
     def _expect_state(self, want: c4.DeviceState, when: str) -> None:
         bad = []
@@ -412,13 +634,16 @@ class CanRig(RigInterface):
 
     # ============================================================ frames
     def _send(self, cob_id: int, data: bytes) -> None:
-        self._network.send_message(cob_id, data)
+        send_frame(self._network, cob_id, data)
         with self._counter_lock:
             self._frames_tx += 1
             self._bits_tx += c4.frame_bits_worst(len(data))
 
+    def _encode(self, row: FloatArray) -> list[int]:
+        return [codec.encode_one(float(x)) for codec, x in zip(self.codecs, row, strict=True)]
+
     def _send_cycle(self, cycle: int, row: FloatArray) -> None:
-        counts = self.codec.encode(row)
+        counts = self._encode(row)
         for cob, data in self.layout.pack_setpoints(counts):
             self._send(cob, data)
         self._send(c4.SYNC_COB_ID, bytes([cycle % c4.SYNC_COUNTER_MAX + 1]))
@@ -439,7 +664,7 @@ class CanRig(RigInterface):
             return
         self._count_rx(len(data))
         try:
-            v.status, v.actual, v.counter = c4.unpack_tpdo1(bytes(data))
+            v.status, v.actual = self.layout.unpack_tpdo(bytes(data))
         except ValueError:
             return
         v.tpdo_time = self._now()
@@ -466,9 +691,11 @@ class CanRig(RigInterface):
         i = seq % self._cap
         self._resp[i] = ins * self._in_lsb
         self._have[i] = True
-        with self._daq_cond:
-            self._daq_last = seq
-            self._daq_cond.notify_all()
+        self._daq_last = seq
+        if seq >= self._daq_wake:
+            # only the frame a waiter asked for wakes it (not every one at 800 Hz)
+            with self._daq_cond:
+                self._daq_cond.notify_all()
 
     # ============================================================ health checks
     def _check(self) -> None:
@@ -493,7 +720,7 @@ class CanRig(RigInterface):
                     raise RigFaultError(f"{v.label()}: device in {st.value} (status 0x{v.status:04X})")
                 if v.status & c4.SW_LIMIT_TOUCHED:
                     raise RigFaultError(f"{v.label()}: stroke limit touched (actual "
-                                        f"{float(self.codec.decode(v.actual)) * 1e3:.1f} mm)")
+                                        f"{v.actual * self.codecs[v.leg].lsb * 1e3:.1f} mm)")
         daq = self.daq
         if daq is not None:
             daq.check()
@@ -520,7 +747,7 @@ class CanRig(RigInterface):
         self._control(c4.DeviceState.HOLD)
         self._settle_hold("arming")
         self._expect_state(c4.DeviceState.HOLD, "when arming")
-        home = self.codec.encode(np.zeros(6))
+        home = self._encode(np.zeros(6))
         for cob, data in self.layout.pack_setpoints(home):
             self._send(cob, data)
         assert self.daq is not None
@@ -596,6 +823,7 @@ class CanRig(RigInterface):
     def _wait_daq(self, cycle: int, timeout: float = 5.0) -> None:
         """Wait until the DAQ frame of ``cycle`` (or a later one) arrived."""
         end = time.monotonic() + timeout
+        self._daq_wake = cycle
         with self._daq_cond:
             while self._daq_last < cycle:
                 left = end - time.monotonic()
@@ -693,6 +921,7 @@ class CanRig(RigInterface):
                 # the sample closing the period of row k comes with the SYNC of cycle k + 1
                 if first is not None and tx.rows_played >= row0 + n and self._daq_last >= first + row0 + n:
                     break
+                self._daq_wake = first + row0 + n if first is not None else 1 << 62
                 with self._daq_cond:
                     self._daq_cond.wait(0.005)
             pending.pop(0)
@@ -746,7 +975,7 @@ class CanRig(RigInterface):
     def _leg_positions(self) -> FloatArray:
         if not any(v.tpdos for v in self.views):
             return np.full(6, np.nan)
-        return np.array([float(self.codec.decode(v.actual)) if v.tpdos else np.nan for v in self.views])
+        return np.array([v.actual * self.codecs[v.leg].lsb if v.tpdos else np.nan for v in self.views])
 
     def _reset_bus_counters(self) -> None:
         with self._counter_lock:

@@ -32,34 +32,67 @@ Sources
   adds floor((34 + 8 n - 1) / 4) stuff bits (Davis, Burns, Bril, Lukkien, "Controller
   Area Network (CAN) schedulability analysis", Real-Time Systems 35, 2007, eq. 1).
 
-Manufacturer-specific objects (0x2000-0x5FFF, documented here, modelled on the Moog
-16-bit-to-32-bit setpoint scaling and stop-trajectory parameters): 0x2200 16-bit axis
-position setpoint, 0x2201 16-bit actual position, 0x2202 SYNC counter of the cycle a
-TPDO was sampled in, 0x2100 stop-trajectory limits.
+Valve profiles (rig file ``[hardware] valve_profile``, :data:`PROFILES`)
+-------------------------------------------------------------------------
+``cia408`` (default)
+    the objects every CiA 408 axis-position valve has: 0x6600 sub 1 axis position
+    setpoint and 0x6601 sub 1 actual value, INTEGER32 in the unit of their sub 2 (unit,
+    CiA 303-2: 0x01 metre) and sub 3 (prefix, a power of ten: -9 nano); the host reads
+    unit and prefix from the device, and the RPDO mapping entry 0x66000120 is the one
+    of the Moog manual's ch. 6.2.5 (0x3330 default).
+``shakerlab16``
+    devices with the manufacturer-specific 16-bit interface (modelled on the Moog
+    16-bit-to-32-bit setpoint scaling): 0x2200 sub 1 INT16 setpoint, 0x2201 sub 1 INT16
+    actual value, 0x2202 sub 1 U8 SYNC counter of the cycle a TPDO was sampled in; the
+    scale is the rig's ``controller.setpoint_bits`` over the stroke.
 
-PDO layout at 800 Hz (see :class:`PdoLayout` and :func:`bus_load`)
---------------------------------------------------------------------
-=========  ========  ======  ==========================================================
-frame      COB-ID    bytes   content
-=========  ========  ======  ==========================================================
-SYNC       0x080     1       SYNC counter 1..240, every cycle (the host's cycle clock)
-SETP-A     0x210     8       INT16 0x2200 of legs 1-4 (each node maps dummies + its own)
-SETP-B     0x211     4       INT16 0x2200 of legs 5-6
-CTRL       0x212     2       UNSIGNED16 0x6040 control word, all nodes, event-driven
-TPDO1      0x180+id  5       0x6041 status word, INT16 0x2201 actual, U8 0x2202 counter
-                             every 2nd SYNC, legs 1-3 on odd, legs 4-6 on even counts
-HB         0x700+id  1       heartbeat, 100 ms
-EMCY       0x080+id  8       on faults
-=========  ========  ======  ==========================================================
+Both: 0x2100 stop-trajectory limits are written only to a device whose EDS has them.
+
+PDO layout at 800 Hz (:class:`PdoLayout`, :func:`bus_load`; worst-case bits of Davis et al.)
+-------------------------------------------------------------------------------------------
+=========  =============  =====  ================================================  =====
+frame      COB-ID         bytes  content                                           bits
+=========  =============  =====  ================================================  =====
+SYNC       0x080          1      SYNC counter 1..240, every cycle                  65
+``cia408``
+CTRL       0x210          2      U16 0x6040 control word, all nodes, on change     (75)
+SETP-A..C  0x211-0x213    8      INT32 0x6600:1 of legs 1-2, 3-4, 5-6 (dummy-      3 x 135
+                                 mapped slots, CiA 301 dummy 0x0004 INT32)
+TPDO1      0x180+id       6      U16 0x6041 status, INT32 0x6601:1 actual, every   3 x 115
+                                 2nd SYNC, legs 1-3 on odd, 4-6 on even counts
+           cyclic                                                                  815
+``shakerlab16``
+SETP-A/B   0x210, 0x211   8, 4   INT16 0x2200:1 of legs 1-4, 5-6 (dummy-mapped)    135 + 95
+CTRL       0x212          2      U16 0x6040 control word, all nodes, on change     (75)
+TPDO1      0x180+id       5      status, INT16 0x2201:1 actual, U8 0x2202:1        3 x 105
+           cyclic                                                                  610
+both
+HB         0x700+id       1      heartbeat, 100 ms                                 6 x 65 / 0.1 s
+EMCY       0x080+id       8      on faults
+=========  =============  =====  ================================================  =====
+
+At 800 Hz and 1 Mbit/s the standard profile occupies 815 x 800 + 3900 = 655 900 bit/s,
+65.6 % worst case (53.8 % + 0.3 % without stuff bits); the 16-bit one 49.2 %. Six INT32
+setpoints *and* six actuals every cycle (1160 bits, 93.2 %) do not fit 70 %: the actuals
+come every 2nd SYNC (400 Hz; they are monitoring, the response comes from the DAQ). A
+device without INT32 dummy mapping (EDS ``[DummyUsage] Dummy0004=0``) needs a frame per
+node (``PdoLayout(shared=False)``: 980 bits, 78.8 %), which 1 Mbit/s carries up to
+:func:`max_rate` = 710 Hz: the host refuses such a rig at 800 Hz before opening the bus
+and names the rate it carries.
 
 Setpoints take effect at the next SYNC (synchronous RPDO, transmission type 1); every
 node runs deadline monitoring on SETP (event timer, 40 ms by default): no setpoint for that long
 while ACTIVE is a fault -> FAULT_HOLD -> stop trajectory to the hold setpoint (home).
+
+The EDS (CiA 306) of each node (rig file ``valve_eds``) is read with canopen
+(:func:`load_eds`) and checked against the profile (:func:`check_eds`) before the bus is
+used; ``rigs/valves/shakerlab-valve.eds`` is the EDS of the virtual valve.
 """
 
 from __future__ import annotations
 
 import enum
+import functools
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -83,10 +116,11 @@ DEVICE_MODE = 0x6042            #: I8
 CONTROL_MODE = 0x6043           #: I8
 SPOOL_SETPOINT = 0x6300         #: sub 1 I16 (valve spool position, not used for axis control)
 SPOOL_ACTUAL = 0x6301           #: sub 1 I16
-AXIS_POSITION_SETPOINT = 0x6600   #: sub 1 I32, nm
-AXIS_POSITION_ACTUAL = 0x6601     #: sub 1 I32, nm
-AXIS_POSITION_DEMAND = 0x6610     #: sub 1 I32, nm
-AXIS_POSITION_HOLD_SETPOINT = 0x6614  #: sub 1 I32, nm (hold setpoint: home = 0)
+AXIS_POSITION_SETPOINT = 0x6600   #: sub 1 I32 setpoint, sub 2 U8 unit, sub 3 I8 prefix
+AXIS_POSITION_ACTUAL = 0x6601     #: sub 1 I32 actual value, sub 2 unit, sub 3 prefix
+AXIS_POSITION_DEMAND = 0x6610     #: sub 1 I32
+AXIS_POSITION_HOLD_SETPOINT = 0x6614  #: sub 1 I32 (hold setpoint: home = 0)
+IDENTITY = 0x1018               #: sub 1 vendor id, 2 product code, 3 revision, 4 serial (U32)
 
 STOP_TRAJECTORY = 0x2100        #: sub 1 U32 max velocity um/s, sub 2 U32 max acceleration mm/s^2
 SETPOINT_16 = 0x2200            #: sub 1 I16, axis position setpoint, 16-bit interface
@@ -98,10 +132,13 @@ DEVICE_MODE_BUS = 1             #: setpoint input via bus
 DEVICE_MODE_LOCAL = 2
 CONTROL_MODE_AXIS_POSITION = 9  #: axis position control, closed loop
 
-POSITION_UNIT_M = 1e-9          #: I32 position objects are in nm
 
 #: CiA 301 dummy-mapping entries (data-type index, 0, bit length)
 DUMMY_INT16 = 0x00030010
+DUMMY_INT32 = 0x00040020
+
+#: CiA 303-2 unit code of the metre (sub 2 of the position objects)
+UNIT_METRE = 0x01
 
 # EMCY error codes (CiA 301 / CiA 402 / CiA 408)
 EMCY_HEARTBEAT = 0x8130
@@ -332,8 +369,9 @@ class PositionCodec:
     """Leg extension (m) <-> signed integer counts of a ``bits``-wide setpoint interface.
 
     ``lsb`` is m per count; values are rounded to the nearest count and saturate at
-    the interface's range. The default (:meth:`for_rig`) spans the cylinder stroke:
-    ``lsb = stroke / 2**bits``, the resolution of the rig's ``controller.setpoint_bits``.
+    the interface's range. :meth:`for_rig` spans the cylinder stroke with the rig's
+    ``controller.setpoint_bits`` (the 16-bit profile); :meth:`from_unit` is the scale a
+    CiA 408 device states for its INT32 position objects (unit, prefix).
     """
 
     lsb: float
@@ -344,13 +382,27 @@ class PositionCodec:
         b = int(bits if bits is not None else rig.controller.setpoint_bits)  # type: ignore[attr-defined]
         return cls(float(rig.cylinder.stroke) / 2.0**b, b)  # type: ignore[attr-defined]
 
-    @property
+    @classmethod
+    def from_unit(cls, unit: int, prefix: int, bits: int = 32) -> PositionCodec:
+        """The codec of a position object in CiA 303-2 ``unit`` (must be the metre) x 10**``prefix``."""
+        if unit != UNIT_METRE:
+            raise ValueError(f"unit code 0x{unit:02X} is not the metre (0x{UNIT_METRE:02X})")
+        if not -12 <= prefix <= 0:
+            raise ValueError(f"prefix {prefix} (10**{prefix} m) is not a usable position resolution")
+        return cls(10.0**prefix, bits)
+
+    @functools.cached_property
     def limits(self) -> tuple[int, int]:
         return -(2 ** (self.bits - 1)), 2 ** (self.bits - 1) - 1
 
     def encode(self, x: np.ndarray | float) -> np.ndarray:
         lo, hi = self.limits
         return np.clip(np.rint(np.asarray(x, dtype=float) / self.lsb), lo, hi).astype(np.int64)
+
+    def encode_one(self, x: float) -> int:
+        """:meth:`encode` of one value, as a Python int (the per-frame path: no numpy overhead)."""
+        lo, hi = self.limits
+        return min(max(round(x / self.lsb), lo), hi)
 
     def decode(self, counts: np.ndarray | int) -> np.ndarray:
         return np.asarray(counts, dtype=np.int64) * self.lsb
@@ -359,19 +411,99 @@ class PositionCodec:
         return self.decode(self.encode(x))
 
 
+def mapping_entry(index: int, sub: int, bits: int) -> int:
+    """A PDO mapping entry (CiA 301): index << 16 | sub << 8 | bit length."""
+    return (index << 16) | (sub << 8) | bits
+
+
+def split_entry(entry: int) -> tuple[int, int, int]:
+    """``(index, sub, bits)`` of a PDO mapping entry."""
+    return entry >> 16, (entry >> 8) & 0xFF, entry & 0xFF
+
+
+# ------------------------------------------------------------------ profiles
+@dataclass(frozen=True)
+class ValveProfile:
+    """The objects through which the host drives a valve (rig file ``valve_profile``).
+
+    ``setpoint`` and ``actual`` are ``(index, sub)`` of the cyclic position objects,
+    ``bits`` their width; ``counter`` the optional object a TPDO carries the SYNC counter
+    in; ``base_cob_id`` the first setpoint frame's COB-ID, ``control_cob_id`` the
+    broadcast control word's. ``scale`` is where the position resolution comes from:
+    ``"device"`` (unit and prefix, sub 2 and 3 of the position objects, read by SDO) or
+    ``"rig"`` (``controller.setpoint_bits`` over the stroke).
+    """
+
+    name: str
+    setpoint: tuple[int, int]
+    actual: tuple[int, int]
+    bits: int
+    base_cob_id: int
+    control_cob_id: int
+    counter: tuple[int, int] | None = None
+    scale: str = "device"
+
+    @property
+    def dummy(self) -> int:
+        """The CiA 301 dummy entry that skips one other leg's setpoint in a shared frame."""
+        return DUMMY_INT16 if self.bits == 16 else DUMMY_INT32
+
+    @property
+    def setpoint_entry(self) -> int:
+        return mapping_entry(*self.setpoint, self.bits)
+
+    @property
+    def tpdo_mapping(self) -> tuple[int, ...]:
+        """TPDO1: status word, actual value (and the SYNC counter where the profile has one)."""
+        entries = [mapping_entry(STATUS_WORD, 0, 16), mapping_entry(*self.actual, self.bits)]
+        if self.counter is not None:
+            entries.append(mapping_entry(*self.counter, 8))
+        return tuple(entries)
+
+    @property
+    def tpdo_format(self) -> struct.Struct:
+        return struct.Struct("<H" + ("h" if self.bits == 16 else "i") + ("B" if self.counter else ""))
+
+
+CIA408 = ValveProfile("cia408", (AXIS_POSITION_SETPOINT, 1), (AXIS_POSITION_ACTUAL, 1), 32,
+                      base_cob_id=0x211, control_cob_id=0x210)
+SHAKERLAB16 = ValveProfile("shakerlab16", (SETPOINT_16, 1), (ACTUAL_16, 1), 16, base_cob_id=0x210,
+                           control_cob_id=0x212, counter=(CYCLE_COUNTER, 1), scale="rig")
+#: valve profiles by rig-file name
+PROFILES: dict[str, ValveProfile] = {p.name: p for p in (CIA408, SHAKERLAB16)}
+
+CONTROL_MAPPING = (mapping_entry(CONTROL_WORD, 0, 16),)
+#: the 16-bit profile's frames (kept as names: the frame tests are written against them)
+SETPOINT_COB_IDS = (0x210, 0x211)
+CONTROL_COB_ID = SHAKERLAB16.control_cob_id
+TPDO1_MAPPING = SHAKERLAB16.tpdo_mapping
+
+
 # ------------------------------------------------------------------ PDO layout
 @dataclass(frozen=True)
 class PdoLayout:
-    """Where each leg's setpoint sits in the shared setpoint frames, and the TPDO phase.
+    """Where each leg's setpoint sits in the setpoint frames, and the TPDO phase.
 
-    ``slots[i] = (frame, offset)`` for leg ``i`` (0-based, rig drive order): byte offset
-    ``2 * offset`` of frame ``SETPOINT_COB_IDS[frame]``. TPDO1 of leg ``i`` is sent on
-    SYNC counters with ``(counter - start[i]) % every == 0``.
+    ``shared`` frames carry ``64 // bits`` legs each (each node maps dummies before its
+    own slot: the device must support the dummy entry); otherwise every leg has its own
+    frame. ``slot(i) = (frame, offset)`` for leg ``i`` (0-based, rig drive order): the
+    offset counts setpoint widths into frame ``cob_id(frame)``. TPDO1 of leg ``i`` is
+    sent on SYNC counters with ``(counter - tpdo_start(i)) % every == 0``.
     """
 
+    profile: ValveProfile = SHAKERLAB16
     n_legs: int = 6
-    per_frame: int = 4
     every: int = 2
+    shared: bool = True
+
+    @property
+    def per_frame(self) -> int:
+        return 64 // self.profile.bits if self.shared else 1
+
+    @property
+    def width(self) -> int:
+        """Bytes of one setpoint."""
+        return self.profile.bits // 8
 
     def slot(self, leg: int) -> tuple[int, int]:
         return divmod(leg, self.per_frame)
@@ -380,50 +512,62 @@ class PdoLayout:
     def n_frames(self) -> int:
         return -(-self.n_legs // self.per_frame)
 
+    def cob_id(self, frame: int) -> int:
+        return self.profile.base_cob_id + frame
+
+    @property
+    def cob_ids(self) -> tuple[int, ...]:
+        return tuple(self.cob_id(f) for f in range(self.n_frames))
+
     def frame_len(self, frame: int) -> int:
-        return 2 * min(self.per_frame, self.n_legs - frame * self.per_frame)
+        return self.width * min(self.per_frame, self.n_legs - frame * self.per_frame)
 
     def tpdo_start(self, leg: int) -> int:
         """SYNC start value (0x1800 sub 6): first counter on which the leg's TPDO1 goes out."""
-        half = -(-self.n_legs // self.every)
-        return 1 + leg // half
+        part = -(-self.n_legs // self.every)
+        return 1 + leg // part
 
     def tpdo_due(self, leg: int, counter: int) -> bool:
         return (counter - self.tpdo_start(leg)) % self.every == 0
 
     def rpdo_mapping(self, leg: int) -> list[int]:
-        """0x1600 entries of leg ``leg``'s node: dummies before its own INT16 setpoint."""
+        """0x1600 entries of leg ``leg``'s node: dummies before its own setpoint."""
         _, off = self.slot(leg)
-        return [DUMMY_INT16] * off + [mapping_entry(SETPOINT_16, 1, 16)]
+        return [self.profile.dummy] * off + [self.profile.setpoint_entry]
 
     def pack_setpoints(self, counts: Sequence[int] | np.ndarray) -> list[tuple[int, bytes]]:
         """``(cob_id, data)`` of the setpoint frames for one cycle of ``n_legs`` counts."""
         vals = [int(c) for c in counts]
-        frames = []
-        for f in range(self.n_frames):
-            chunk = vals[f * self.per_frame:(f + 1) * self.per_frame]
-            frames.append((SETPOINT_COB_IDS[f], struct.pack(f"<{len(chunk)}h", *chunk)))
-        return frames
+        code = "h" if self.profile.bits == 16 else "i"
+        k = self.per_frame
+        return [(self.cob_id(f), struct.pack(f"<{len(chunk)}{code}", *chunk))
+                for f in range(self.n_frames) for chunk in (vals[f * k:(f + 1) * k],)]
 
     def unpack_setpoint(self, leg: int, data: bytes) -> int:
         _, off = self.slot(leg)
-        return int(struct.unpack_from("<h", data, 2 * off)[0])
+        return int(struct.unpack_from("<h" if self.profile.bits == 16 else "<i", data, self.width * off)[0])
+
+    @property
+    def tpdo_len(self) -> int:
+        return self.profile.tpdo_format.size
+
+    def pack_tpdo(self, status: int, actual_counts: int, counter: int) -> bytes:
+        fmt = self.profile.tpdo_format
+        if self.profile.counter is not None:
+            return fmt.pack(status & 0xFFFF, int(actual_counts), counter & 0xFF)
+        return fmt.pack(status & 0xFFFF, int(actual_counts))
+
+    def unpack_tpdo(self, data: bytes) -> tuple[int, int]:
+        """``(status word, actual counts)`` of a TPDO1."""
+        fmt = self.profile.tpdo_format
+        if len(data) != fmt.size:
+            raise ValueError(f"TPDO1 has {len(data)} bytes, expected {fmt.size}")
+        values = fmt.unpack(data)
+        return int(values[0]), int(values[1])
 
 
-TPDO1_FORMAT = struct.Struct("<HhB")   #: status word, actual position (16-bit counts), counter
+TPDO1_FORMAT = SHAKERLAB16.tpdo_format   #: status word, actual position (16-bit counts), counter
 SYNC_COUNTER_MAX = 240
-
-
-def pack_tpdo1(status: int, actual_counts: int, counter: int) -> bytes:
-    return TPDO1_FORMAT.pack(status & 0xFFFF, int(actual_counts), counter & 0xFF)
-
-
-def unpack_tpdo1(data: bytes) -> tuple[int, int, int]:
-    """``(status word, actual counts, SYNC counter)`` of a TPDO1."""
-    if len(data) != TPDO1_FORMAT.size:
-        raise ValueError(f"TPDO1 has {len(data)} bytes, expected {TPDO1_FORMAT.size}")
-    status, actual, counter = TPDO1_FORMAT.unpack(data)
-    return int(status), int(actual), int(counter)
 
 
 def next_sync_counter(counter: int) -> int:
@@ -494,90 +638,138 @@ def bus_load(layout: PdoLayout, *, rate: float, bitrate: float, heartbeat_period
     size = frame_bits_worst if worst_case else frame_bits_nominal
     per_cycle: float = size(1)                                  # SYNC with counter
     per_cycle += sum(size(layout.frame_len(f)) for f in range(layout.n_frames))
-    per_cycle += layout.n_legs / layout.every * size(TPDO1_FORMAT.size)
+    per_cycle += layout.n_legs / layout.every * size(layout.tpdo_len)
     cyclic = per_cycle * rate / bitrate
     hb = layout.n_legs * size(1) / heartbeat_period / bitrate
     return {"bits_per_cycle": per_cycle, "cyclic_load": cyclic, "heartbeat_load": hb,
             "load": cyclic + hb}
 
 
+#: the share of the bit rate the cyclic traffic may take (the rest: SDO, EMCY, margins)
+MAX_BUS_LOAD = 0.70
 
-# ------------------------------------------------------------------ object dictionary
-def object_dictionary() -> Any:
-    """The objects of a shakerlab CiA 408 valve node as a :class:`canopen.ObjectDictionary`.
 
-    Used by the host (SDO client, typed access) and by the virtual nodes (SDO server).
+def max_rate(layout: PdoLayout, *, bitrate: float, limit: float = MAX_BUS_LOAD,
+             heartbeat_period: float = 0.1) -> float:
+    """The highest cycle rate (Hz) at which ``layout`` stays within ``limit`` of ``bitrate`` (worst case)."""
+    one = bus_load(layout, rate=1.0, bitrate=bitrate, heartbeat_period=heartbeat_period)
+    return (limit - one["heartbeat_load"]) / one["cyclic_load"]
+
+
+# ------------------------------------------------------------------ EDS (CiA 306)
+#: canopen data-type codes (CiA 301) by name, for messages
+DATA_TYPE_NAMES = {0x01: "BOOLEAN", 0x02: "INTEGER8", 0x03: "INTEGER16", 0x04: "INTEGER32",
+                   0x05: "UNSIGNED8", 0x06: "UNSIGNED16", 0x07: "UNSIGNED32", 0x09: "VISIBLE_STRING"}
+_I8, _I16, _I32, _U8, _U16, _U32 = 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
+
+
+@dataclass(frozen=True)
+class Need:
+    """An object the host needs: ``(index, sub)``, data type, whether it writes it, whether a PDO maps it."""
+
+    index: int
+    sub: int
+    data_type: int
+    name: str
+    write: bool = False
+    pdo: bool = False
+
+    @property
+    def label(self) -> str:
+        return f"0x{self.index:04X}:{self.sub}"
+
+
+def _pdo_needs() -> list[Need]:
+    needs = [Need(DEVICE_TYPE, 0, _U32, "device type"),
+             Need(HEARTBEAT_PRODUCER_TIME, 0, _U16, "producer heartbeat time", write=True)]
+    for n, what in ((0, "RPDO1"), (1, "RPDO2")):
+        needs += [Need(RPDO_COMM + n, 1, _U32, f"{what} COB-ID", True),
+                  Need(RPDO_COMM + n, 2, _U8, f"{what} transmission type", True),
+                  Need(RPDO_MAP + n, 0, _U8, f"{what} number of mapped objects", True),
+                  Need(RPDO_MAP + n, 1, _U32, f"{what} mapped object 1", True)]
+    needs.append(Need(RPDO_COMM, 5, _U16, "RPDO1 event timer (deadline)", True))
+    needs += [Need(TPDO_COMM, 1, _U32, "TPDO1 COB-ID", True), Need(TPDO_COMM, 2, _U8, "TPDO1 transmission type", True),
+              Need(TPDO_COMM, 6, _U8, "TPDO1 SYNC start value", True),
+              Need(TPDO_MAP, 0, _U8, "TPDO1 number of mapped objects", True)]
+    needs += [Need(TPDO_MAP, i, _U32, f"TPDO1 mapped object {i}", True) for i in (1, 2)]
+    needs += [Need(CONTROL_WORD, 0, _U16, "control word", True, pdo=True),
+              Need(STATUS_WORD, 0, _U16, "status word", pdo=True),
+              Need(DEVICE_MODE, 0, _I8, "device mode", True), Need(CONTROL_MODE, 0, _I8, "control mode", True)]
+    return needs
+
+
+def required_objects(profile: ValveProfile, layout: PdoLayout | None = None) -> list[Need]:
+    """Every object the host reads, writes or maps for ``profile`` (and the layout's dummy, if shared)."""
+    width = _I16 if profile.bits == 16 else _I32
+    needs = _pdo_needs()
+    needs.append(Need(profile.setpoint[0], profile.setpoint[1], width, "axis position setpoint", True, pdo=True))
+    needs.append(Need(profile.actual[0], profile.actual[1], width, "axis position actual value", pdo=True))
+    needs.append(Need(AXIS_POSITION_HOLD_SETPOINT, 1, _I32, "axis position hold setpoint", True))
+    if profile.scale == "device":
+        for index in (profile.setpoint[0], profile.actual[0]):
+            needs += [Need(index, 2, _U8, "unit"), Need(index, 3, _I8, "prefix")]
+    if profile.counter is not None:
+        needs.append(Need(profile.counter[0], profile.counter[1], _U8, "SYNC counter", pdo=True))
+    if len(profile.tpdo_mapping) > 2:
+        needs.append(Need(TPDO_MAP, 3, _U32, "TPDO1 mapped object 3", True))
+    if layout is not None and layout.shared and layout.per_frame > 1:
+        needs.append(Need(profile.dummy >> 16, 0, profile.dummy >> 16, "dummy mapping entry (DummyUsage)"))
+    return needs
+
+
+def load_eds(path: str | Any, node_id: int) -> Any:
+    """The :class:`canopen.ObjectDictionary` of the EDS at ``path`` for node ``node_id``.
+
+    Raises ValueError naming the file when canopen cannot read it.
     """
-    from canopen import objectdictionary as od
+    import canopen
 
-    d = od.ObjectDictionary()
-
-    def var(name: str, index: int, sub: int, dtype: int, access: str = "rw", default: int = 0) -> Any:
-        v = od.ODVariable(name, index, sub)
-        v.data_type = dtype
-        v.access_type = access
-        v.default = default
-        return v
-
-    def plain(name: str, index: int, dtype: int, access: str = "rw", default: int = 0) -> None:
-        d.add_object(var(name, index, 0, dtype, access, default))
-
-    def record(name: str, index: int, members: list[tuple[int, str, int, str, int]],
-               count: int | None = None) -> None:
-        rec = od.ODRecord(name, index)
-        if count is None:
-            rec.add_member(var("Highest sub-index", index, 0, od.UNSIGNED8, "ro", max(m[0] for m in members)))
-        else:  # mapping parameter: sub 0 is the writable number of mapped objects
-            rec.add_member(var("Number of mapped objects", index, 0, od.UNSIGNED8, "rw", count))
-        for sub, mname, dtype, access, default in members:
-            rec.add_member(var(mname, index, sub, dtype, access, default))
-        d.add_object(rec)
-
-    plain("Device type", DEVICE_TYPE, od.UNSIGNED32, "ro", DEVICE_PROFILE_408)
-    plain("Error register", ERROR_REGISTER, od.UNSIGNED8, "ro", 0)
-    plain("Producer heartbeat time", HEARTBEAT_PRODUCER_TIME, od.UNSIGNED16, "rw", 0)
-    plain("Synchronous counter overflow value", SYNC_COUNTER_OVERFLOW, od.UNSIGNED8, "rw", 0)
-    for n in range(2):
-        record(f"RPDO{n + 1} communication parameter", RPDO_COMM + n, [
-            (1, "COB-ID", od.UNSIGNED32, "rw", 0x80000000 | (0x200 + 0x100 * n)),
-            (2, "Transmission type", od.UNSIGNED8, "rw", 255),
-            (5, "Event timer", od.UNSIGNED16, "rw", 0),
-        ])
-        record(f"RPDO{n + 1} mapping parameter", RPDO_MAP + n,
-               [(i, f"Mapped object {i}", od.UNSIGNED32, "rw", 0) for i in range(1, 9)], count=0)
-    record("TPDO1 communication parameter", TPDO_COMM, [
-        (1, "COB-ID", od.UNSIGNED32, "rw", 0x80000180),
-        (2, "Transmission type", od.UNSIGNED8, "rw", 255),
-        (6, "SYNC start value", od.UNSIGNED8, "rw", 0),
-    ])
-    record("TPDO1 mapping parameter", TPDO_MAP,
-           [(i, f"Mapped object {i}", od.UNSIGNED32, "rw", 0) for i in range(1, 9)], count=0)
-    plain("Device control word", CONTROL_WORD, od.UNSIGNED16, "rw", 0)
-    plain("Device status word", STATUS_WORD, od.UNSIGNED16, "ro", 0)
-    plain("Device mode", DEVICE_MODE, od.INTEGER8, "rw", DEVICE_MODE_LOCAL)
-    plain("Device control mode", CONTROL_MODE, od.INTEGER8, "rw", 2)
-    for index, name, access in ((AXIS_POSITION_SETPOINT, "Position setpoint", "rw"),
-                                (AXIS_POSITION_ACTUAL, "Position actual value", "ro"),
-                                (AXIS_POSITION_DEMAND, "Position demand value", "ro"),
-                                (AXIS_POSITION_HOLD_SETPOINT, "Position hold setpoint", "rw")):
-        record(name, index, [(1, name, od.INTEGER32, access, 0),
-                             (2, "Unit", od.UNSIGNED8, "ro", 0x01),     # metre
-                             (3, "Prefix", od.INTEGER8, "ro", -9)])    # nano
-    record("Stop trajectory", STOP_TRAJECTORY, [
-        (1, "Max velocity um/s", od.UNSIGNED32, "rw", 200_000),
-        (2, "Max acceleration mm/s2", od.UNSIGNED32, "rw", 10_000),
-    ])
-    record("Position setpoint 16-bit", SETPOINT_16, [(1, "Setpoint", od.INTEGER16, "rw", 0)])
-    record("Position actual value 16-bit", ACTUAL_16, [(1, "Actual value", od.INTEGER16, "ro", 0)])
-    record("Cycle counter", CYCLE_COUNTER, [(1, "SYNC counter", od.UNSIGNED8, "ro", 0)])
-    return d
+    try:
+        return canopen.import_od(str(path), node_id)
+    except Exception as exc:  # noqa: BLE001 - configparser, KeyError, ValueError...: one message
+        raise ValueError(f"{path}: not a readable EDS ({type(exc).__name__}: {exc})") from None
 
 
-def mapping_entry(index: int, sub: int, bits: int) -> int:
-    """A PDO mapping entry (CiA 301): index << 16 | sub << 8 | bit length."""
-    return (index << 16) | (sub << 8) | bits
+def eds_entry(od: Any, index: int, sub: int) -> Any:
+    """The OD variable ``index:sub`` of ``od`` or None."""
+    from canopen import objectdictionary as odm
+
+    try:
+        obj = od[index]
+    except KeyError:
+        return None
+    if isinstance(obj, (odm.ODRecord, odm.ODArray)):
+        try:
+            return obj[sub]
+        except KeyError:
+            return None
+    return obj if sub == 0 else None
 
 
-TPDO1_MAPPING = (mapping_entry(STATUS_WORD, 0, 16), mapping_entry(ACTUAL_16, 1, 16),
-                 mapping_entry(CYCLE_COUNTER, 1, 8))
-CONTROL_MAPPING = (mapping_entry(CONTROL_WORD, 0, 16),)
+def check_eds(od: Any, profile: ValveProfile, layout: PdoLayout | None = None) -> list[str]:
+    """The mismatches between the EDS ``od`` and what the host needs for ``profile`` (empty: fit)."""
+    problems = []
+    for need in required_objects(profile, layout):
+        var = eds_entry(od, need.index, need.sub)
+        if var is None:
+            where = f"0x{need.index:04X}" if need.sub == 0 and need.index < 0x20 else need.label
+            problems.append(f"object {where} ({need.name}) missing")
+            continue
+        if need.index < 0x20:           # a dummy entry: its presence is what matters
+            continue
+        if var.data_type != need.data_type:
+            problems.append(f"object {need.label} ({need.name}) is "
+                            f"{DATA_TYPE_NAMES.get(var.data_type, hex(var.data_type))}, expected "
+                            f"{DATA_TYPE_NAMES[need.data_type]}")
+        elif need.write and not var.writable:
+            problems.append(f"object {need.label} ({need.name}) is not writable ({var.access_type})")
+        elif not need.write and not var.readable:
+            problems.append(f"object {need.label} ({need.name}) is not readable ({var.access_type})")
+        elif need.pdo and not var.pdo_mappable:
+            problems.append(f"object {need.label} ({need.name}) is not PDO-mappable")
+    return problems
+
+
+def data_type_size(data_type: int) -> int:
+    """Bytes of a CiA 301 basic data type."""
+    return {0x01: 1, 0x02: 1, 0x03: 2, 0x04: 4, 0x05: 1, 0x06: 2, 0x07: 4}[data_type]

@@ -5,7 +5,10 @@ queue; a :class:`CycleTransmitter` takes exactly one row per cycle and hands it 
 bus. Paced, the transmitter is its own thread on absolute deadlines, so the
 application's scheduling jitter (GC pauses, file I/O, numpy work) is absorbed by the
 queue and only the transmitter's own lateness reaches the rig; that lateness is
-measured (:class:`JitterStats`). Lockstep, the caller drives :meth:`CycleTransmitter.step`.
+measured (:class:`JitterStats`). A transmitter held up for more than :data:`CATCH_UP`
+periods does not burst the cycles it missed: the valves hold the last setpoint for the
+lost time and the rows resume one per period (a burst would move the legs through that
+many setpoints at once). Lockstep, the caller drives :meth:`CycleTransmitter.step`.
 
 What is sent each cycle, in order of precedence:
 
@@ -32,11 +35,20 @@ from shakerlab.drivers.ramps import ramp_home
 
 FloatArray = NDArray[np.float64]
 
+#: periods a paced transmitter may fall behind and still catch up by sending at once; later
+#: than that it holds the last setpoint for the lost time and resumes one row per period
+CATCH_UP = 2
+
 #: shape of the host's ramps home (abort, underrun): brake hard, return gently, >= 0.5 s
 RAMP_SHAPE = {"brake_fraction": 0.9, "return_fraction": 0.25, "min_duration": 0.5}
 
-#: s, the thread switch interval while a paced transmitter runs
-SWITCH_INTERVAL = 0.0005
+#: s, the thread switch interval while a paced transmitter runs: below CPython's 5 ms (a
+#: busy thread delays a real-time one at most this long) but not so short that the
+#: real-time threads waiting for the GIL convoy: at 0.5 ms each waiter wakes every 0.5 ms
+#: to force a switch, and on a loaded 2-core machine the one-process virtual CAN rig
+#: then sustained 300-550 of its 800 cycles/s (its devices fell seconds behind the host);
+#: at 2 ms, 660-800 (the same machine, interleaved runs)
+SWITCH_INTERVAL = 0.002
 _switch_users = 0
 _switch_saved = 0.005
 _switch_lock = threading.Lock()
@@ -344,9 +356,11 @@ class CycleTransmitter:
                 if late > self.worst_lateness:
                     self.worst_lateness, self.worst_at = late, time.monotonic()
                 deadline += period
-                if sent_at - deadline > 0.5:
-                    # suspended for half a second: the rig's own deadline monitoring has
-                    # already acted; resynchronise instead of bursting
+                if sent_at - deadline > CATCH_UP * period:
+                    # late by more than the catch-up allowance (the process was held up):
+                    # resynchronise instead of bursting the missed cycles -- a burst of SYNCs
+                    # makes the valves take that many setpoints at once, a jump of the legs
+                    # at many times the drive's velocity
                     deadline = time.perf_counter() + period
         except BaseException as exc:  # noqa: BLE001 - reported to the stream thread
             self.error = exc

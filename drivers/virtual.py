@@ -37,6 +37,7 @@ simulator has one valve-enable for all six legs).
 
 from __future__ import annotations
 
+import functools
 import os
 import select
 import struct
@@ -45,6 +46,7 @@ import time
 import tty
 from collections import deque
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -72,6 +74,69 @@ STALL_RESYNC = 4
 #: transport resolution of the virtual DAQ's inputs relative to the rig's ADC (a 24-bit
 #: converter for a 16-bit sensor chain: values on the ADC grid pass exactly)
 DAQ_EXTRA_BITS = 8
+
+#: the EDS (CiA 306) of the virtual valve node, shipped with the rigs
+VALVE_EDS = Path(__file__).resolve().parent.parent / "rigs" / "valves" / "shakerlab-valve.eds"
+
+#: COB-IDs a virtual node accepts an RPDO on (both profiles' setpoint frames, shared or per
+#: node, and their control words); which of them a node uses is what the host configured
+RPDO_COB_IDS = tuple(range(0x210, 0x217))
+
+
+@functools.cache
+def _can_bus_class() -> type:
+    from can.interfaces.virtual import VirtualBus
+
+    class _VirtualCanBus(VirtualBus):
+        """python-can's virtual bus with a shallow per-receiver copy of each frame.
+
+        python-can deep-copies every frame for every receiver (24 us here, 2.6 us for a
+        new :class:`can.Message`); at 800 Hz with six cyclic frames per cycle, plus the
+        TPDOs, the deep copies alone took a tenth of the one core (GIL) the whole virtual
+        rig -- host, six valves, physics, DAQ -- runs on.
+        """
+
+        def send(self, msg: Any, timeout: float | None = None) -> None:
+            import can
+
+            self._check_if_open()
+            timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+            data = bytes(msg.data)
+            failed = False
+            for q in self.channel:
+                if q is self.queue and not self.receive_own_messages:
+                    continue
+                copy = can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id,
+                                   is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                                   is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=data,
+                                   channel=self.channel_id, is_rx=q is not self.queue, check=False)
+                try:
+                    q.put(copy, block=True, timeout=timeout)
+                except Exception:  # noqa: BLE001 - queue.Full
+                    failed = True
+            if failed:
+                raise can.CanOperationError("Could not send message to one or more recipients")
+
+    return _VirtualCanBus
+
+
+def VirtualCanBus(**kwargs: Any) -> Any:  # noqa: N802 - a class factory, used like a class
+    """A python-can virtual bus (``channel=...``) for the virtual devices and the host talking to them."""
+    return _can_bus_class()(**kwargs)
+
+
+def send_frame(network: Any, cob_id: int, data: bytes) -> None:
+    """Put one CAN 2.0A data frame on a connected :class:`canopen.Network`'s bus.
+
+    What ``network.send_message`` does for the cyclic frames, without its per-frame
+    argument validation (the layout built the frame) and notifier check (the streams
+    check the notifier themselves).
+    """
+    import can
+
+    msg = can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, check=False)
+    with network.send_lock:
+        network.bus.send(msg)
 
 
 def run_paced(stop: threading.Event, period: float, tick: Callable[[], None],
@@ -196,7 +261,11 @@ class VirtualValveNode:
         self.id = node_id
         self.leg = leg
         self.sm = c4.StateMachine()
-        self.local = canopen.LocalNode(node_id, c4.object_dictionary())
+        od = net.object_dictionary(node_id)
+        self.local = canopen.LocalNode(node_id, od)
+        #: m per count of the INT32 position objects (their unit and prefix in the EDS)
+        self.lsb32 = c4.PositionCodec.from_unit(int(od[c4.AXIS_POSITION_SETPOINT][2].default),
+                                                int(od[c4.AXIS_POSITION_SETPOINT][3].default)).lsb
         # heartbeats are produced by the network on its clock, not by canopen's timer
         self.local._write_callbacks.remove(self.local.nmt.on_write)
         self.local.add_write_callback(self._on_sdo_write)
@@ -206,7 +275,10 @@ class VirtualValveNode:
         self._last_heartbeat = -1e30
         self.rpdo_timeout = 0.0             # s, 0: no deadline monitoring
         self.follow_limit = 0.05            # m, control deviation that is a fault
-        self.slot: tuple[int, int] | None = None   # (frame, offset) of its setpoint
+        self.profile: c4.ValveProfile | None = None   # the interface the host configured
+        self.setpoint_cob = -1               # RPDO1 COB-ID and the byte offset of its setpoint
+        self.setpoint_offset = 0
+        self.control_cob = -1                # RPDO2 (the control word)
         self.tpdo_cob = 0
         self.tpdo_every = 0
         self.tpdo_start = 1
@@ -231,11 +303,11 @@ class VirtualValveNode:
         if index == c4.STATUS_WORD:
             return self.status_word()
         if index == c4.AXIS_POSITION_ACTUAL and subindex == 1:
-            return int(round(self.actual / c4.POSITION_UNIT_M))
+            return round(self.actual / self.lsb32)
         if index == c4.AXIS_POSITION_DEMAND and subindex == 1:
-            return int(round(self.demand / c4.POSITION_UNIT_M))
+            return round(self.demand / self.lsb32)
         if index == c4.ACTUAL_16 and subindex == 1:
-            return int(self.net.codec.encode(self.actual))
+            return self.net.codec.encode_one(self.actual)
         if index == c4.CONTROL_WORD:
             return None
         return None
@@ -253,7 +325,7 @@ class VirtualValveNode:
         elif index == c4.HEARTBEAT_PRODUCER_TIME:
             self.heartbeat_period = int(value) / 1000.0
         elif index == c4.AXIS_POSITION_HOLD_SETPOINT and subindex == 1:
-            self.hold_setpoint = int(value) * c4.POSITION_UNIT_M
+            self.hold_setpoint = int(value) * self.lsb32
         elif index == c4.STOP_TRAJECTORY:
             if subindex == 1:
                 self.ramp_vmax = max(int(value), 1) * 1e-6
@@ -283,18 +355,21 @@ class VirtualValveNode:
         except Exception:  # noqa: BLE001 - an unreadable configuration is a configuration error
             self.configured = False
             return False
-        ok = True
-        frame = c4.SETPOINT_COB_IDS.index(cob1 & 0x7FF) if (cob1 & 0x7FF) in c4.SETPOINT_COB_IDS else -1
-        if cob1 & 0x80000000 or frame < 0 or not map1 or map1[-1] != c4.mapping_entry(c4.SETPOINT_16, 1, 16):
+        # which interface: the object the host mapped last into RPDO1 names it
+        profile = next((p for p in c4.PROFILES.values() if map1 and map1[-1] == p.setpoint_entry), None)
+        ok = profile is not None and not cob1 & 0x80000000
+        if profile is not None and any(m != profile.dummy for m in map1[:-1]):
             ok = False
-        elif any(m != c4.DUMMY_INT16 for m in map1[:-1]):
+        if cob2 & 0x80000000 or tuple(map2) != c4.CONTROL_MAPPING:
             ok = False
-        if cob2 & 0x80000000 or (cob2 & 0x7FF) != c4.CONTROL_COB_ID or tuple(map2) != c4.CONTROL_MAPPING:
+        if profile is not None and (tcob & 0x80000000 or tuple(tmap) != profile.tpdo_mapping
+                                    or not 1 <= ttype <= 240):
             ok = False
-        if tcob & 0x80000000 or tuple(tmap) != c4.TPDO1_MAPPING or not 1 <= ttype <= 240:
-            ok = False
-        if ok:
-            self.slot = (frame, len(map1) - 1)
+        if ok and profile is not None:
+            self.profile = profile
+            self.setpoint_cob = cob1 & 0x7FF
+            self.setpoint_offset = (len(map1) - 1) * profile.bits // 8
+            self.control_cob = cob2 & 0x7FF
             self.tpdo_cob = tcob & 0x7FF
             self.tpdo_every = ttype
             self.tpdo_start = max(tstart, 1)
@@ -371,17 +446,30 @@ class VirtualValveNode:
         self.net.send(c4.EMCY_BASE + self.id, struct.pack("<HB5s", code, reg, b"\0" * 5))
 
     # -------------------------------------------------------------- cyclic behaviour
-    def on_setpoint_frame(self, frame: int, data: bytes) -> None:
-        if self.slot is None or self.slot[0] != frame or self.local.nmt.state != "OPERATIONAL":
+    def on_frame(self, cob_id: int, data: bytes) -> None:
+        """An RPDO candidate: this node's setpoint frame or its control word (when OPERATIONAL)."""
+        profile = self.profile
+        if profile is None or self.local.nmt.state != "OPERATIONAL":
             return
-        off = self.slot[1]
-        if len(data) >= 2 * off + 2:
-            self.pending = int(struct.unpack_from("<h", data, 2 * off)[0])
+        if cob_id == self.setpoint_cob:
+            off = self.setpoint_offset
+            if profile.bits == 16 and len(data) >= off + 2:
+                self.pending = int(struct.unpack_from("<h", data, off)[0])
+            elif profile.bits == 32 and len(data) >= off + 4:
+                self.pending = int(struct.unpack_from("<i", data, off)[0])
+        elif cob_id == self.control_cob and len(data) >= 2:
+            self.command(int(struct.unpack_from("<H", data)[0]))
+
+    def _decode(self, counts: int) -> float:
+        """m of a setpoint in the configured interface's counts."""
+        if self.profile is not None and self.profile.bits == 32:
+            return counts * self.lsb32
+        return counts * self.net.codec.lsb
 
     def latch(self, now: float) -> None:
         """SYNC: the pending bus setpoint takes effect (synchronous RPDO)."""
         if self.pending is not None:
-            self.active_setpoint = float(self.net.codec.decode(self.pending))
+            self.active_setpoint = self._decode(self.pending)
             self.pending = None
             self.last_setpoint_time = now
 
@@ -412,10 +500,15 @@ class VirtualValveNode:
                 self.fault(c4.EMCY_FOLLOWING_ERROR)
 
     def tpdo(self, counter: int) -> None:
-        if (self.tpdo_every and self.local.nmt.state == "OPERATIONAL"
-                and (counter - self.tpdo_start) % self.tpdo_every == 0):
-            self.net.send(self.tpdo_cob, c4.pack_tpdo1(self.status_word(), int(self.net.codec.encode(self.actual)),
-                                                       counter))
+        profile = self.profile
+        if (profile is None or not self.tpdo_every or self.local.nmt.state != "OPERATIONAL"
+                or (counter - self.tpdo_start) % self.tpdo_every):
+            return
+        if profile.bits == 32:
+            data = profile.tpdo_format.pack(self.status_word(), round(self.actual / self.lsb32))
+        else:
+            data = profile.tpdo_format.pack(self.status_word(), self.net.codec.encode_one(self.actual), counter)
+        self.net.send(self.tpdo_cob, data)
 
     def heartbeat(self, now: float) -> None:
         if self.heartbeat_enabled and self.heartbeat_period > 0 and now - self._last_heartbeat >= self.heartbeat_period:
@@ -432,16 +525,22 @@ class VirtualValveNetwork:
         channel: python-can virtual channel name the host must use too.
         clock: ``"lockstep"`` or ``"paced"``.
         daq: a :class:`VirtualDaq` in external-trigger mode, sampled on every SYNC.
+        eds: the nodes' EDS (default :data:`VALVE_EDS`); ``device_type`` overrides its 0x1000
+            (fault injection: a device of another profile).
+
+    Each node learns its interface (:data:`~.cia408.PROFILES`) from the PDO mapping the
+    host writes, and answers both.
     """
 
     def __init__(self, rig: Rig, physics: VirtualPhysics, *, channel: str, clock: str = LOCKSTEP,
                  node_ids: Sequence[int] | None = None, daq: VirtualDaq | None = None,
-                 layout: c4.PdoLayout | None = None) -> None:
+                 eds: str | os.PathLike[str] | None = None, device_type: int | None = None) -> None:
         self.rig = rig
         self.physics = physics
         self.channel = channel
         self.clock = check_clock(clock)
-        self.layout = layout or c4.PdoLayout()
+        self.eds = eds if eds is not None else VALVE_EDS
+        self.device_type = device_type
         self.codec = c4.PositionCodec.for_rig(rig)
         self.daq = daq
         ids = list(node_ids if node_ids is not None else rig.hardware.valve_node_ids)
@@ -460,23 +559,26 @@ class VirtualValveNetwork:
     def now(self) -> float:
         """The devices' clock, s: rig time (samples / rate), which runs on the wall clock when paced.
 
-        Deadlines and heartbeats count rig time, so a stall of this (in-process) device
-        simulation does not count as silence of the host: a real device would not stall.
+        Deadlines count rig time, so a stall of this (in-process) device simulation does
+        not count as silence of the host: a real device would not stall.
         """
         return self.physics.time
 
+    def heartbeat_clock(self) -> float:
+        """s, the clock heartbeats are produced on: rig time lockstep (the host counts cycles
+        then), the wall clock paced -- a valve's communication timer, which a stall of the
+        simulated control loop does not hold up (the host's consumer time is wall time)."""
+        return time.monotonic() if self.clock == PACED else self.physics.time
+
     def start(self) -> VirtualValveNetwork:
-        import can
         import canopen
 
-        bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
-        net = canopen.Network(bus)
+        net = canopen.Network(VirtualCanBus(channel=self.channel))
         for node in self.nodes:
             net[node.id] = node.local
         net.subscribe(c4.SYNC_COB_ID, self._on_sync)
-        for f, cob in enumerate(c4.SETPOINT_COB_IDS):
-            net.subscribe(cob, self._setpoint_handler(f))
-        net.subscribe(c4.CONTROL_COB_ID, self._on_control)
+        for cob in RPDO_COB_IDS:
+            net.subscribe(cob, self._on_rpdo)
         net.subscribe(c4.NMT_COB_ID, self._on_nmt)
         net.connect()
         self.network = net
@@ -505,7 +607,7 @@ class VirtualValveNetwork:
     def send(self, cob_id: int, data: bytes) -> None:
         net = self.network
         if net is not None:
-            net.send_message(cob_id, data)
+            send_frame(net, cob_id, data)
 
     def node(self, node_id: int) -> VirtualValveNode:
         for n in self.nodes:
@@ -514,22 +616,18 @@ class VirtualValveNetwork:
         raise KeyError(node_id)
 
     # -------------------------------------------------------------- frame handlers
-    def _setpoint_handler(self, frame: int) -> Callable[[int, bytearray, float], None]:
-        def handler(can_id: int, data: bytearray, timestamp: float) -> None:
-            d = bytes(data)
-            with self.physics.lock:
-                for node in self.nodes:
-                    node.on_setpoint_frame(frame, d)
-        return handler
+    def object_dictionary(self, node_id: int) -> Any:
+        """A node's object dictionary, from the EDS."""
+        od = c4.load_eds(self.eds, node_id)
+        if self.device_type is not None:
+            od[c4.DEVICE_TYPE].default = self.device_type
+        return od
 
-    def _on_control(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        if len(data) < 2:
-            return
-        (cw,) = struct.unpack_from("<H", bytes(data))
+    def _on_rpdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        d = bytes(data)
         with self.physics.lock:
             for node in self.nodes:
-                if node.local.nmt.state == "OPERATIONAL":
-                    node.command(cw)
+                node.on_frame(can_id, d)
 
     def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
         # canopen's NmtSlave already updated the state; configure PDOs on entering OPERATIONAL
@@ -538,7 +636,7 @@ class VirtualValveNetwork:
                 if node.local.nmt._state == c4.NMT_STATE_BOOTUP:
                     # reset node / reset communication: defaults, boot-up, PRE-OPERATIONAL
                     node.configured = False
-                    node.slot = None
+                    node.profile = None
                     node.tpdo_every = 0
                     for index in list(node.local.data_store):
                         if 0x1000 <= index < 0x2000 or (len(data) and data[0] == c4.NMT_RESET_NODE):
@@ -559,7 +657,7 @@ class VirtualValveNetwork:
 
     def _heartbeat_now(self, node: VirtualValveNode) -> None:
         node._last_heartbeat = -1e30
-        node.heartbeat(self.now())
+        node.heartbeat(self.heartbeat_clock())
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         if self.clock == PACED and not self._rx_realtime:
@@ -597,9 +695,10 @@ class VirtualValveNetwork:
         self._last_response = phys.step(row)
         pos = phys.leg_positions
         now = self.now()
+        hb_now = self.heartbeat_clock()
         for node in self.nodes:
             node.monitor(now, float(pos[node.leg]))
-            node.heartbeat(now)
+            node.heartbeat(hb_now)
 
     def _clock_loop(self) -> None:
         """Paced: the devices' clock -- one physics sample per period on absolute deadlines."""

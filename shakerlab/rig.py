@@ -155,6 +155,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "can_channel": Key("str", required=False, default="shakerlab"),
         "can_bitrate": Key("int", required=False, lo=10_000, hi=8_000_000, default=1_000_000),
         "valve_node_ids": Key("list", required=False, default=[1, 2, 3, 4, 5, 6]),
+        "valve_profile": Key("str", required=False, default="cia408"),
+        "valve_eds": Key("any", required=False, default=""),
         "daq_port": Key("str", required=False, default=""),
         "daq_baudrate": Key("int", required=False, lo=1200, hi=100_000_000, default=3_000_000),
     },
@@ -300,14 +302,28 @@ class Sensors:
     L2: float                          #: m, L-shape arm along y
 
 
+#: rig-file names of the valve interfaces (``hardware.valve_profile``; meaning in
+#: :mod:`shakerlab.drivers.cia408`)
+VALVE_PROFILES = ("cia408", "shakerlab16")
+
+
 @dataclass(frozen=True)
 class Hardware:
+    """The ``[hardware]`` section: the CAN bus (python-can ``interface``, ``channel``,
+    ``bitrate``), the valve nodes and the DAQ's serial port.
+
+    ``valve_eds`` holds one EDS path per valve node (in ``valve_node_ids`` order), made
+    absolute against the rig file's folder; empty when the rig file names none.
+    """
+
     can_interface: str
     can_channel: str
     can_bitrate: int
     valve_node_ids: tuple[int, ...]
     daq_port: str
     daq_baudrate: int
+    valve_profile: str = "cia408"
+    valve_eds: tuple[Path, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -425,6 +441,8 @@ class _Builder:
             if isinstance(raw, bool) or not isinstance(raw, int):
                 raise self.fail(where, f"expected an integer, got {type(raw).__name__}")
             self.bounds(where, spec, float(raw))
+            return raw
+        if d == "any":
             return raw
         if d == "list":
             if not isinstance(raw, list):
@@ -569,8 +587,22 @@ class _Builder:
                 or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 127 for n in nodes)
                 or len(set(nodes)) != 6):
             raise self.fail("hardware.valve_node_ids", "expected six distinct CANopen node ids 1..127")
+        if hw["valve_profile"] not in VALVE_PROFILES:
+            raise self.fail("hardware.valve_profile", f"{hw['valve_profile']!r} is not one of "
+                            f"{', '.join(VALVE_PROFILES)}")
+        eds = hw["valve_eds"]
+        if isinstance(eds, str):
+            eds = [eds] * 6 if eds else []
+        if (not isinstance(eds, list) or len(eds) not in (0, 6)
+                or not all(isinstance(e, str) and e for e in eds)):
+            raise self.fail("hardware.valve_eds", "expected an EDS path (for every node) or six, one per "
+                            "valve node, relative to the rig file")
+        eds_paths = tuple((self.src.parent / e).resolve() for e in eds)
+        for i, path in enumerate(eds_paths):
+            if not path.is_file():
+                raise self.fail("hardware.valve_eds", f"{eds[i]}: no such file ({path})")
         hardware = Hardware(hw["can_interface"], hw["can_channel"], hw["can_bitrate"], tuple(nodes),
-                            hw["daq_port"], hw["daq_baudrate"])
+                            hw["daq_port"], hw["daq_baudrate"], hw["valve_profile"], eds_paths)
         geo = s["geometry"]
         drives = self.channels("drive", DRIVE_KEYS)
         drive_channels = tuple(DriveChannel(**d) for d in drives)

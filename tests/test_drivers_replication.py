@@ -38,18 +38,28 @@ def play(name: str, rig, d, **cfg):  # type: ignore[no-untyped-def]
     return out, health
 
 
-@pytest.mark.parametrize("backend", ["can", "serial"])
-def test_lockstep_is_identical_to_sim(rig, backend: str) -> None:  # type: ignore[no-untyped-def]
-    d = drive(rig)
+def on_setpoint_grid(rig, d):  # type: ignore[no-untyped-def]
+    """``d`` rounded to the simulated controllers' setpoint grid (stroke / 2**setpoint_bits)."""
+    lsb = rig.cylinder.stroke / 2.0 ** rig.controller.setpoint_bits
+    return TimeHistory(np.round(d.data / lsb) * lsb, d.sample_rate, d.channels)
+
+
+@pytest.mark.parametrize(("backend", "profile"), [("can", "cia408"), ("can", "shakerlab16"), ("serial", None)])
+def test_lockstep_is_identical_to_sim(rig, backend: str, profile: str | None) -> None:  # type: ignore[no-untyped-def]
+    """The 16-bit interfaces carry the simulator's own setpoint grid; the CiA 408 INT32 nm
+    setpoints carry any value on that grid to within 0.5 nm, which the controllers'
+    quantisation (4.6 um) rounds back to the same count: identical responses on the grid."""
+    d = drive(rig) if profile != "cia408" else on_setpoint_grid(rig, drive(rig))
+    opts = {"valve_profile": profile} if profile else {}
     ref, _ = play("sim", rig, d, seed=7)
-    got, health = play(backend, rig, d, seed=7, virtual=True, supervised=False)
+    got, health = play(backend, rig, d, seed=7, virtual=True, supervised=False, **opts)
     assert got.names == ref.names and got.data.shape == ref.data.shape
     np.testing.assert_array_equal(got.data, ref.data)
     assert health["daq"]["lost_samples"] == 0 and health["daq"]["corrupt_frames"] == 0
     # through the supervisor on both sides as well (fades, prediction do not change a drive
     # that starts and ends at rest at home)
     ref2, _ = play("sim", rig, d, seed=7, supervised=True)
-    got2, _ = play(backend, rig, d, seed=7, virtual=True)
+    got2, _ = play(backend, rig, d, seed=7, virtual=True, **opts)
     np.testing.assert_array_equal(got2.data, ref2.data)
     np.testing.assert_array_equal(ref2.data, ref.data)
 
@@ -118,10 +128,14 @@ def test_twr_replication_through_virtual_can(rig) -> None:  # type: ignore[no-un
         rep = replication(local)
         ident = rep.identify()                              # the rig model, identified once
         expected = list(rep.iterate())
+    assert rig.hardware.valve_profile == "cia408"             # the standard objects, by default
     with open_backend("can", rig, virtual=True, seed=4) as can_:
+        assert can_.inner.layout.profile.setpoint == (0x6600, 1)
         rep = replication(can_)
         rep.use_model(ident)
         got = list(rep.iterate())
+        health = can_.status().health
+    assert health["daq"]["lost_samples"] == 0 and health["stream"]["interpolated_samples"] == 0
     assert len(got) == len(expected) == 2
     for e, g in zip(expected, got, strict=True):
         # the virtual rig runs on between plays (the sim backend restarts at rest each play):

@@ -15,7 +15,9 @@ from shakerlab.drivers.bench import random_drive_blocks
 
 def test_long_lockstep_stream_is_exact_and_lossless(rig) -> None:  # type: ignore[no-untyped-def]
     seconds = 10.0
-    blocks = list(random_drive_blocks(rig, seconds, block=0.1, seed=3))
+    # on the simulated controllers' setpoint grid, which the CiA 408 INT32 nm setpoints carry exactly
+    lsb = rig.cylinder.stroke / 2.0 ** rig.controller.setpoint_bits
+    blocks = [np.round(b / lsb) * lsb for b in random_drive_blocks(rig, seconds, block=0.1, seed=3)]
     with open_backend("sim", rig, seed=4, supervised=True) as s:
         s.arm()
         ref = np.vstack(list(s.stream(blocks)))
@@ -31,7 +33,7 @@ def test_long_lockstep_stream_is_exact_and_lossless(rig) -> None:  # type: ignor
     assert health["daq"]["lost_samples"] == 0 and health["daq"]["corrupt_frames"] == 0
     assert health["daq"]["duplicate_frames"] == 0 and health["stream"]["interpolated_samples"] == 0
     assert health["underruns"] == 0
-    design = c4.bus_load(c4.PdoLayout(), rate=rig.sample_rate, bitrate=1e6)
+    design = c4.bus_load(c4.PdoLayout(c4.CIA408), rate=rig.sample_rate, bitrate=1e6)
     # every cyclic frame exchanged, counted at its worst-case length: the design figure
     assert load["load"] <= 0.70
     assert load["load"] == pytest.approx(design["load"], rel=0.02)

@@ -43,9 +43,32 @@ def add_backend_arguments(parser: Any, *, payload: bool = True) -> None:
                         help="can/serial: virtual devices backed by the simulator instead of hardware")
     parser.add_argument("--paced", action="store_true",
                         help="virtual devices paced to the wall clock (default: lockstep, as fast as possible)")
+    add_bus_arguments(parser)
     parser.add_argument("--connect", default=None, help="remote: server endpoint, e.g. tcp://127.0.0.1:5555")
     parser.add_argument("--curve-server-key", default=None, help="remote: the server's CURVE public key file")
     parser.add_argument("--curve-secret", default=None, help="remote: this client's CURVE secret key file")
+
+
+def add_bus_arguments(parser: Any) -> None:
+    """can: the python-can bus settings (default: python-can's configuration, then the rig file's)."""
+    parser.add_argument("--interface", default=None,
+                        help="can: python-can interface, e.g. socketcan, pcan, kvaser, ixxat, vector")
+    parser.add_argument("--channel", default=None, help="can: python-can channel, e.g. can0, PCAN_USBBUS1, 0")
+    parser.add_argument("--bitrate", type=int, default=None, help="can: bit rate in bit/s, e.g. 1000000")
+
+
+def bus_config(args: Any) -> dict[str, Any]:
+    """The ``--interface``, ``--channel``, ``--bitrate`` given, as :class:`~shakerlab.drivers.canbus.CanRig`
+    keyword arguments (passed to python-can unchanged)."""
+    from shakerlab.errors import ShakerlabError
+
+    cfg = {k: getattr(args, k, None) for k in ("interface", "channel", "bitrate")}
+    cfg = {k: v for k, v in cfg.items() if v is not None}
+    if getattr(args, "virtual", False) and ("interface" in cfg or "channel" in cfg):
+        raise ShakerlabError("--interface/--channel name a real CAN bus; --virtual runs on its own virtual bus")
+    if cfg and getattr(args, "backend", "can") != "can":
+        raise ShakerlabError(f"--interface/--channel/--bitrate apply to --backend can, not {args.backend!r}")
+    return cfg
 
 
 def backend_config(args: Any) -> dict[str, Any]:
@@ -55,8 +78,9 @@ def backend_config(args: Any) -> dict[str, Any]:
     payload = None if payload == "rigid" else payload
     if name == "sim":
         return {"seed": args.seed, "payload": payload}
+    bus = bus_config(args)
     if name in ("can", "serial"):
-        cfg: dict[str, Any] = {"virtual": args.virtual, "seed": args.seed, "payload": payload}
+        cfg: dict[str, Any] = {"virtual": args.virtual, "seed": args.seed, "payload": payload, **bus}
         if args.virtual:
             cfg["clock"] = "paced" if args.paced else "lockstep"
         return cfg

@@ -7,6 +7,14 @@ and ``response_channels`` (names in file order), ``mid_stroke_length`` (m), ``st
 ``stroke_reach`` {dof: m|rad}, ``authority_ratio`` {dof: power authority, vertical = 10},
 ``authority_ratio_thesis`` {z: 10, y: 5, x: 4}, ``authority_velocity``, ``authority_force``,
 ``achievable_amplitude`` {"1 Hz": {dof: {amplitude, limited_by}}, "10 Hz": ...}.
+
+``shakerlab rig probe RIG --backend can [--virtual] [--interface I --channel C --bitrate B]
+[--json PATH]``: every valve node's identity, profile and state, read without moving
+anything (:meth:`shakerlab.drivers.canbus.CanRig.probe`); exit 1 when a node does not
+answer or does not fit the rig file's valve profile and EDS. JSON: ``{"bus": {...},
+"valve_profile", "nodes": [{node, leg, eds, eds_problems, responds, device_type,
+device_profile, identity {vendor_id, product_code, revision, serial}, heartbeat_ms,
+heartbeat_state, status_word, device_state, device_mode, control_mode, problem}]}``.
 """
 
 from __future__ import annotations
@@ -22,6 +30,54 @@ def register(sub: Any) -> None:
     show.add_argument("rig", help="rig file or bundled rig name")
     show.add_argument("--json", metavar="PATH", help="write the summary as JSON ('-' for stdout)")
     show.set_defaults(func=show_command)
+    probe = rig_sub.add_parser("probe", help="read every valve node's identity, profile and state (moves nothing)")
+    probe.add_argument("rig", help="rig file or bundled rig name")
+    probe.add_argument("--backend", default="can", choices=["can"], help="the bus to probe (can)")
+    probe.add_argument("--virtual", action="store_true", help="probe the virtual valves instead of hardware")
+    from shakerlab.cli._common import add_bus_arguments
+
+    add_bus_arguments(probe)
+    probe.add_argument("--json", metavar="PATH", help="write the findings as JSON ('-' for stdout)")
+    probe.set_defaults(func=probe_command)
+
+
+def probe_command(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from shakerlab import rig as rigmod
+    from shakerlab.cli._common import bus_config, write_json
+    from shakerlab.drivers import backend_class
+
+    rig = rigmod.load(args.rig)
+    backend = backend_class("can")(rig, virtual=args.virtual, **bus_config(args))
+    nodes = backend.probe()
+    bad = [n for n in nodes if not n.get("responds") or n.get("problem")]
+    report = {"bus": backend.bus_settings, "valve_profile": backend.profile.name,
+              "nodes": nodes}
+    if args.json == "-":
+        write_json("-", report)
+        return 1 if bad else 0
+    console = Console()
+    console.print(f"[bold]{rig.name}[/bold]: bus {report['bus']}, valve profile {report['valve_profile']}")
+    t = Table(title="valve nodes (read by SDO; nothing was sent that moves a valve)")
+    for col in ("node", "leg", "device type", "vendor / product / rev / serial", "NMT (heartbeat)",
+                "device state", "mode / control", "check"):
+        t.add_column(col)
+    for n in nodes:
+        if not n.get("responds"):
+            t.add_row(str(n["node"]), n["leg"], "-", "-", "-", "-", "-", f"[red]{n['problem']}[/red]")
+            continue
+        ident = n["identity"]
+        ids = " / ".join("-" if ident[k] is None else f"0x{ident[k]:X}"
+                         for k in ("vendor_id", "product_code", "revision", "serial"))
+        hb = n["heartbeat_state"] or f"none seen (0x1017 = {n['heartbeat_ms']} ms)"
+        check = f"[red]{n['problem']}[/red]" if n["problem"] else "[green]fits[/green]"
+        t.add_row(str(n["node"]), n["leg"], f"{n['device_type']} (CiA {n['device_profile']})", ids, hb,
+                  f"{n['device_state']} ({n['status_word']})", f"{n['device_mode']} / {n['control_mode']}", check)
+    console.print(t)
+    write_json(args.json, report)
+    return 1 if bad else 0
 
 
 def show_command(args: argparse.Namespace) -> int:
