@@ -2,12 +2,14 @@
 
 A band-limited random drive (1-15 Hz, 1 mm RMS per leg, generated block by block so
 a 10-minute stream needs no 10-minute array) is streamed at the rig's 800 Hz through
-the supervised ``can --virtual`` backend on the wall clock (paced), and more briefly
-through ``serial --virtual``. Reported: samples streamed, lost / interpolated samples
-and underruns (goal 0), cycle-transmitter lateness (jitter; p50, p99, max), the DAQ's
-device-clock jitter, the CAN bus load measured from the frames exchanged (goal <= 70 %)
-next to the design figure of :func:`shakerlab.drivers.cia408.bus_load`, and the
-lockstep throughput (samples per second of wall time) that the tests rely on.
+the supervised ``can --virtual`` backend on the wall clock (paced) with the rig file's
+valve profile (the CiA 408 standard objects, INT32), more briefly with the 16-bit
+``shakerlab16`` profile, and through ``serial --virtual``. Reported: samples streamed,
+lost / interpolated samples and underruns (goal 0), cycle-transmitter lateness (jitter;
+p50, p99, max), the DAQ's device-clock jitter, the CAN bus load of each profile measured
+from the frames exchanged (goal <= 70 %) next to the design figure of
+:func:`shakerlab.drivers.cia408.bus_load`, and the lockstep throughput (samples per
+second of wall time) that the tests rely on.
 """
 
 from __future__ import annotations
@@ -85,8 +87,10 @@ def bench_drivers(*, quick: bool = False) -> dict[str, Any]:
     rig = load()
     fs = float(rig.sample_rate)
     can_seconds = 20.0 if quick else 600.0
+    can16_seconds = 10.0 if quick else 60.0
     serial_seconds = 10.0 if quick else 60.0
     out: dict[str, Any] = {}
+    out["can_valve_profile"] = {"value": rig.hardware.valve_profile}
 
     with open_backend("can", rig, virtual=True, clock="paced", seed=0) as r:
         r.arm()
@@ -112,12 +116,34 @@ def bench_drivers(*, quick: bool = False) -> dict[str, Any]:
         if key in jit:
             out[f"can_tx_jitter_{key[:-3]}"] = {"value": jit[key], "unit": "us"}
     out["can_late_cycles"] = {"value": int(jit.get("late_cycles", 0)), "unit": "cycles > 1 period late"}
-    out["can_bus_load_measured"] = {"value": bus["load"], "unit": "of 1 Mbit/s", "goal": "<= 0.70",
+    out["can_bus_load_measured"] = {"value": bus["load"], "unit": "of 1 Mbit/s (wall time)", "goal": "<= 0.70",
                                     "ok": bus["load"] <= 0.70}
-    design = c4.bus_load(c4.PdoLayout(), rate=fs, bitrate=1e6)
-    nominal = c4.bus_load(c4.PdoLayout(), rate=fs, bitrate=1e6, worst_case=False)
+    out["can_bus_load_measured_at_rate"] = {"value": bus["load_at_rate"], "unit": "of 1 Mbit/s (cycles / 800 Hz)",
+                                            "goal": "<= 0.70", "ok": bus["load_at_rate"] <= 0.70}
+    layout = c4.PdoLayout(c4.PROFILES[rig.hardware.valve_profile])
+    design = c4.bus_load(layout, rate=fs, bitrate=1e6)
+    nominal = c4.bus_load(layout, rate=fs, bitrate=1e6, worst_case=False)
     out["can_bus_load_design_worst"] = {"value": design["load"], "goal": "<= 0.70", "ok": design["load"] <= 0.70}
     out["can_bus_load_design_nominal"] = {"value": nominal["load"]}
+
+    # the 16-bit manufacturer-specific interface, beside it
+    with open_backend("can", rig, virtual=True, clock="paced", seed=0, valve_profile="shakerlab16") as r:
+        r.arm()
+        s = _stream(r, rig, can16_seconds)
+        h = r.status().health
+        bus = r.inner.bus_load()
+        r.disarm()
+    lost = int(h.get("daq", {}).get("lost_samples", 0)) + int(h.get("stream", {}).get("interpolated_samples", 0))
+    expected16 = int(round(can16_seconds * fs))
+    out["can16_samples"] = {"value": s["samples"], "goal": expected16, "ok": s["samples"] == expected16}
+    out["can16_lost_samples"] = {"value": lost, "goal": 0, "ok": lost == 0}
+    out["can16_bus_load_measured"] = {"value": bus["load"], "unit": "of 1 Mbit/s (wall time)", "goal": "<= 0.70",
+                                      "ok": bus["load"] <= 0.70}
+    out["can16_bus_load_measured_at_rate"] = {"value": bus["load_at_rate"], "unit": "of 1 Mbit/s (cycles / 800 Hz)",
+                                              "goal": "<= 0.70", "ok": bus["load_at_rate"] <= 0.70}
+    out["can16_realtime_factor"] = {"value": s["wall"] / can16_seconds, "unit": "wall s / rig s", "goal": "~1"}
+    out["can16_bus_load_design_worst"] = {"value": c4.bus_load(c4.PdoLayout(c4.SHAKERLAB16), rate=fs,
+                                                               bitrate=1e6)["load"]}
 
     with open_backend("serial", rig, virtual=True, clock="paced", seed=0) as r:
         r.arm()

@@ -242,6 +242,7 @@ class CanRig(RigInterface):
         self._stream_started = 0.0
         self._stream_health: dict[str, Any] = {}
         self._counter_lock = threading.Lock()
+        self._cycles_at_reset = 0
         self._rx_realtime = False
         self.eds: list[Any] = []
 
@@ -980,22 +981,26 @@ class CanRig(RigInterface):
     def _reset_bus_counters(self) -> None:
         with self._counter_lock:
             self._frames_tx = self._frames_rx = self._bits_tx = self._bits_rx = 0
+            self._cycles_at_reset = self.transmitter.cycle
 
     def bus_load(self) -> dict[str, float]:
         """Measured bus load of the last stream: frames exchanged x worst-case frame bits / time.
 
-        Lockstep divides by rig time (cycles / rate), paced by the stream's wall time.
+        ``load``: lockstep over rig time (cycles / rate), paced over the stream's wall time;
+        ``load_at_rate``: over the cycles sent at the rig's rate -- the load of those frames
+        had every cycle gone out on time (paced and late, ``load`` is lower by the lateness).
         """
         with self._counter_lock:
             bits = self._bits_tx + self._bits_rx
             frames = self._frames_tx + self._frames_rx
+            cycles = max(self.transmitter.cycle - self._cycles_at_reset, 1)
         duration = self._stream_health.get("duration") or (time.monotonic() - self._stream_started)
         if self.clock == LOCKSTEP:
-            played = max(self.transmitter.cycle, 1)
-            duration = played / self.fs
+            duration = max(self.transmitter.cycle, 1) / self.fs
         rate = float(self.bus_settings.get("bitrate") or 1_000_000)
-        return {"frames": frames, "bits": bits, "duration_s": duration, "bitrate": rate,
-                "load": bits / duration / rate if duration > 0 else 0.0}
+        return {"frames": frames, "bits": bits, "duration_s": duration, "bitrate": rate, "cycles": cycles,
+                "load": bits / duration / rate if duration > 0 else 0.0,
+                "load_at_rate": bits / (cycles / self.fs) / rate}
 
     def _health(self) -> dict[str, Any]:
         h: dict[str, Any] = {

@@ -207,6 +207,7 @@ class VirtualPhysics:
         self.peak_velocity = np.zeros(6)
         self.trace: list[tuple[FloatArray, FloatArray]] | None = None
         self._valves_active = True
+        self._pos = np.asarray(simulator.leg_positions, dtype=float)
 
     @property
     def time(self) -> float:
@@ -218,6 +219,7 @@ class VirtualPhysics:
             self.sim.reset()
             self.sim.set_valves_active(False)
             self._valves_active = False
+            self._pos = np.asarray(self.sim.leg_positions, dtype=float)
 
     def set_valves_active(self, active: bool) -> None:
         if active != self._valves_active:
@@ -231,7 +233,7 @@ class VirtualPhysics:
     def step(self, setpoints: FloatArray) -> FloatArray:
         """Apply ``(6,)`` setpoints (m) for one sample; returns the ``(n_response,)`` response."""
         out = self.sim.step(np.asarray(setpoints, dtype=float).reshape(1, 6))
-        pos = self.sim.leg_positions
+        pos = self._pos = self.sim.leg_positions
         vel = self.sim.leg_velocities
         np.maximum(self.peak_position, np.abs(pos), out=self.peak_position)
         np.maximum(self.peak_velocity, np.abs(vel), out=self.peak_velocity)
@@ -242,15 +244,18 @@ class VirtualPhysics:
 
     @property
     def leg_positions(self) -> FloatArray:
-        return np.asarray(self.sim.leg_positions, dtype=float)
+        """``(6,)`` m, the legs at the last sample (kept from :meth:`step`: the kinematics once a sample)."""
+        return np.array(self._pos, dtype=float)
 
 
 # ===================================================================== CiA 408 valve nodes
 class VirtualValveNode:
     """One virtual CiA 408 valve (axis position control) on a :class:`VirtualValveNetwork`.
 
-    SDO and NMT come from :class:`canopen.LocalNode`; the PDO, SYNC, heartbeat, EMCY and
-    device-state behaviour is this class's. Fault injection: :attr:`heartbeat_enabled`,
+    The object dictionary is the valve's EDS (:data:`VALVE_EDS`, CiA 306); SDO and NMT
+    come from :class:`canopen.LocalNode`; the PDO, SYNC, heartbeat, EMCY and
+    device-state behaviour is this class's, for both valve profiles
+    (:data:`~.cia408.PROFILES`: the host's PDO mapping says which). Fault injection: :attr:`heartbeat_enabled`,
     :meth:`inject_fault`.
     """
 

@@ -136,3 +136,19 @@ def test_probe_virtual_reads_identity_profile_and_state(capsys) -> None:  # type
         assert node["device_profile"] == 408 and node["identity"]["product_code"] == 0x408
         assert node["device_state"] == "INIT" and node["status_word"] == "0x0008"
         assert node["device_mode"] == 2                        # nothing configured it: local (the EDS default)
+
+
+@pytest.mark.parametrize(("old", "new", "message"), [
+    ('valve_profile = "cia408"', 'valve_profile = "cia402"',
+     r"hardware\.valve_profile: 'cia402' is not one of cia408, shakerlab16"),
+    ('valve_eds = "valves/shakerlab-valve.eds"', 'valve_eds = "valves/nope.eds"',
+     r"hardware\.valve_eds: valves/nope\.eds: no such file"),
+    ('valve_eds = "valves/shakerlab-valve.eds"', 'valve_eds = ["a.eds", "b.eds"]',
+     r"hardware\.valve_eds: expected an EDS path \(for every node\) or six"),
+])
+def test_bad_valve_keys_name_the_rig_file_and_key(rig, tmp_path: Path, old: str, new: str, message: str) -> None:  # type: ignore[no-untyped-def]
+    text = Path(rig.source).read_text()
+    assert old in text
+    (tmp_path / "rig.toml").write_text(text.replace(old, new))
+    with pytest.raises(rigmod.RigFileError, match=rf"rig\.toml: {message}"):
+        rigmod.load(tmp_path / "rig.toml")
