@@ -96,6 +96,7 @@ import functools
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -724,6 +725,8 @@ def load_eds(path: str | Any, node_id: int) -> Any:
     """
     import canopen
 
+    if not Path(path).is_file():
+        raise ValueError(f"{path}: no such EDS file")
     try:
         return canopen.import_od(str(path), node_id)
     except Exception as exc:  # noqa: BLE001 - configparser, KeyError, ValueError...: one message

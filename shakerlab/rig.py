@@ -597,10 +597,9 @@ class _Builder:
                 or not all(isinstance(e, str) and e for e in eds)):
             raise self.fail("hardware.valve_eds", "expected an EDS path (for every node) or six, one per "
                             "valve node, relative to the rig file")
+        # resolved, not opened: a rig file copied without its EDS still serves the simulator;
+        # the can backend reads (and refuses) the EDS before it uses the bus
         eds_paths = tuple((self.src.parent / e).resolve() for e in eds)
-        for i, path in enumerate(eds_paths):
-            if not path.is_file():
-                raise self.fail("hardware.valve_eds", f"{eds[i]}: no such file ({path})")
         hardware = Hardware(hw["can_interface"], hw["can_channel"], hw["can_bitrate"], tuple(nodes),
                             hw["daq_port"], hw["daq_baudrate"], hw["valve_profile"], eds_paths)
         geo = s["geometry"]

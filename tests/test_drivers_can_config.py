@@ -141,8 +141,6 @@ def test_probe_virtual_reads_identity_profile_and_state(capsys) -> None:  # type
 @pytest.mark.parametrize(("old", "new", "message"), [
     ('valve_profile = "cia408"', 'valve_profile = "cia402"',
      r"hardware\.valve_profile: 'cia402' is not one of cia408, shakerlab16"),
-    ('valve_eds = "valves/shakerlab-valve.eds"', 'valve_eds = "valves/nope.eds"',
-     r"hardware\.valve_eds: valves/nope\.eds: no such file"),
     ('valve_eds = "valves/shakerlab-valve.eds"', 'valve_eds = ["a.eds", "b.eds"]',
      r"hardware\.valve_eds: expected an EDS path \(for every node\) or six"),
 ])
@@ -152,3 +150,14 @@ def test_bad_valve_keys_name_the_rig_file_and_key(rig, tmp_path: Path, old: str,
     (tmp_path / "rig.toml").write_text(text.replace(old, new))
     with pytest.raises(rigmod.RigFileError, match=rf"rig\.toml: {message}"):
         rigmod.load(tmp_path / "rig.toml")
+
+
+def test_missing_eds_is_refused_at_open_naming_node_and_file(rig, no_hardware, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    text = Path(rig.source).read_text().replace('valve_eds = "valves/shakerlab-valve.eds"', 'valve_eds = "nope.eds"')
+    (tmp_path / "rig.toml").write_text(text)
+    other = rigmod.load(tmp_path / "rig.toml")          # a rig file without its EDS still loads (the simulator)
+    r = CanRig(other, interface="socketcan", channel="can0")
+    with pytest.raises(RigInterfaceError) as info:
+        r.open()
+    assert str(info.value) == f"valve node 1 (leg1): {tmp_path / 'nope.eds'}: no such EDS file"
+    assert no_hardware == []

@@ -179,33 +179,11 @@ def test_live_dictionary_disagreeing_with_the_eds_is_refused(rig, tmp_path: Path
 
 def test_replication_through_localnode_valves_matches_the_simulator(rig) -> None:  # type: ignore[no-untyped-def]
     """Two TWR iterations through the independent valves track the in-process ones (same identified model)."""
-    import scipy.signal
-    from shakerlab.twr import IdentificationOptions, Replication, StopCriteria
+    from support.replication import on_sim_and, reachable_target
 
-    fs = rig.sample_rate
-    n = int(2.0 * fs)
-    t = np.arange(n) / fs
-    b, a = scipy.signal.butter(4, [3 / (fs / 2), 12 / (fs / 2)], btype="band")
-    x = scipy.signal.filtfilt(b, a, np.random.default_rng(5).standard_normal((n, 6)), axis=0)
-    x *= 1e-3 / np.std(x) * np.minimum(1, np.minimum(t, t[-1] - t) / 0.3)[:, None]
-    with open_backend("sim", rig, seed=0) as s:
-        s.arm()
-        target = s.play(TimeHistory(x, fs, [Channel(c, "m") for c in rig.drive_names]))
-
-    def replication(backend):  # type: ignore[no-untyped-def]
-        return Replication(rig, backend, target, space="sensor", band=(2.0, 20.0), pad=1.6, fade=0.3,
-                           identification=IdentificationOptions(period=1024, n_periods=2, settle=0.25, fade=0.25),
-                           stop=StopCriteria(max_iterations=2))
-
-    with open_backend("sim", rig, seed=4, supervised=True) as local:
-        rep = replication(local)
-        ident = rep.identify()
-        expected = list(rep.iterate())
+    target = reachable_target(rig, seed=5)
     with open_backend("can", rig, seed=4, **LOCALNODE) as dev:
-        rep = replication(dev)
-        rep.use_model(ident)
-        got = list(rep.iterate())
-        health = dev.status().health
+        expected, got, health = on_sim_and(rig, target, dev)
     assert health["daq"]["lost_samples"] == 0 and health["stream"]["interpolated_samples"] == 0
     ratios = [(e.indicators.worst_rms_ratio, g.indicators.worst_rms_ratio) for e, g in zip(expected, got, strict=True)]
     for e, g in ratios:

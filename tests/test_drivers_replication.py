@@ -106,35 +106,13 @@ def test_can_paced_streams_without_loss(rig) -> None:  # type: ignore[no-untyped
 
 def test_twr_replication_through_virtual_can(rig) -> None:  # type: ignore[no-untyped-def]
     """TWR iterations through the CAN stack track the in-process ones (same identified model)."""
-    import scipy.signal
-    from shakerlab.twr import IdentificationOptions, Replication, StopCriteria
+    from support.replication import on_sim_and, reachable_target
 
-    fs = rig.sample_rate
-    n = int(2.0 * fs)
-    t = np.arange(n) / fs
-    b, a = scipy.signal.butter(4, [3 / (fs / 2), 12 / (fs / 2)], btype="band")
-    x = scipy.signal.filtfilt(b, a, np.random.default_rng(1).standard_normal((n, 6)), axis=0)
-    x *= 1e-3 / np.std(x) * np.minimum(1, np.minimum(t, t[-1] - t) / 0.3)[:, None]
-    with open_backend("sim", rig, seed=0) as s:            # a reachable target: the rig's own response
-        s.arm()
-        target = s.play(TimeHistory(x, fs, [Channel(c, "m") for c in rig.drive_names]))
-
-    def replication(backend):  # type: ignore[no-untyped-def]
-        return Replication(rig, backend, target, space="sensor", band=(2.0, 20.0), pad=1.6, fade=0.3,
-                           identification=IdentificationOptions(period=1024, n_periods=2, settle=0.25, fade=0.25),
-                           stop=StopCriteria(max_iterations=2))
-
-    with open_backend("sim", rig, seed=4, supervised=True) as local:
-        rep = replication(local)
-        ident = rep.identify()                              # the rig model, identified once
-        expected = list(rep.iterate())
+    target = reachable_target(rig, seed=1)
     assert rig.hardware.valve_profile == "cia408"             # the standard objects, by default
     with open_backend("can", rig, virtual=True, seed=4) as can_:
         assert can_.inner.layout.profile.setpoint == (0x6600, 1)
-        rep = replication(can_)
-        rep.use_model(ident)
-        got = list(rep.iterate())
-        health = can_.status().health
+        expected, got, health = on_sim_and(rig, target, can_)
     assert health["daq"]["lost_samples"] == 0 and health["stream"]["interpolated_samples"] == 0
     assert len(got) == len(expected) == 2
     for e, g in zip(expected, got, strict=True):
