@@ -71,6 +71,9 @@ SETTLE_TIME = 0.3
 #: periods a paced device may fall behind its clock before rig time pauses instead of catching up
 STALL_RESYNC = 4
 
+#: paced: SYNC-latched setpoints a valve keeps for its next clock periods (older ones are dropped)
+LATCH_DEPTH = 4
+
 #: transport resolution of the virtual DAQ's inputs relative to the rig's ADC (a 24-bit
 #: converter for a 16-bit sensor chain: values on the ADC grid pass exactly)
 DAQ_EXTRA_BITS = 8
@@ -292,6 +295,9 @@ class VirtualValveNode:
         self.prev_demand = 0.0
         self.active_setpoint = 0.0
         self.pending: int | None = None
+        #: paced: setpoints latched by SYNCs the receive path has not yet given a period of
+        #: the device clock (see :meth:`latch`)
+        self.latched: deque[float] = deque(maxlen=LATCH_DEPTH)
         self.hold_setpoint = 0.0
         self.actual = 0.0
         self.ramp: FloatArray | None = None
@@ -428,6 +434,7 @@ class VirtualValveNode:
             # bumpless: the present demand until the next SYNC latches a bus setpoint
             self.active_setpoint = self.demand
             self.pending = None
+            self.latched.clear()
             self.last_setpoint_time = now
         else:
             self.ramp = None
@@ -472,15 +479,27 @@ class VirtualValveNode:
         return counts * self.net.codec.lsb
 
     def latch(self, now: float) -> None:
-        """SYNC: the pending bus setpoint takes effect (synchronous RPDO)."""
+        """SYNC: the pending bus setpoint takes effect (synchronous RPDO).
+
+        Paced, it takes effect for the next period of the device clock, in SYNC order:
+        the emulation's receive path can fall behind and hand over several SYNCs at
+        once, which the bus, serialising the host's cycles, cannot; applying only the
+        last of them would move the leg through all their setpoints in one period.
+        """
         if self.pending is not None:
-            self.active_setpoint = self._decode(self.pending)
+            value = self._decode(self.pending)
+            if self.net.clock == PACED:
+                self.latched.append(value)
+            else:
+                self.active_setpoint = value
             self.pending = None
             self.last_setpoint_time = now
 
     def next_demand(self) -> float:
         st = self.sm.state
         if st is c4.DeviceState.ACTIVE:
+            if self.latched:
+                self.active_setpoint = self.latched.popleft()
             target = self.active_setpoint
         elif self.ramp is not None:
             target = float(self.ramp[self._ramp_i])
