@@ -5,15 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from shakerlab import io, synth
-from shakerlab.drivecheck import ALLOWED_SUPPLY_SAG, supply_flow
-from shakerlab.errors import ReplicationError
 from shakerlab.simulator import SimulatorBackend
 from shakerlab.simulator.linear import LinearPlant
 from shakerlab.twr.estimate import period_noise
 from shakerlab.twr.indicators import StopCriteria, stop_reason
 from shakerlab.twr.iteration import Replication
+
+from shakerlab import io, synth
+from shakerlab.drivecheck import ALLOWED_SUPPLY_SAG, supply_flow
+from shakerlab.errors import ReplicationError
 from shakerlab.units import G0
 
 
@@ -53,8 +53,9 @@ def test_simulator_fresh_noise_floor_is_the_rig_files_noise_density(rig) -> None
     """Two plays of one drive with fresh noise differ by the sensor noise: in a band B a
     sensor of density n (g/sqrt(Hz)) carries n g0 sqrt(B) RMS; the difference of two plays
     sqrt(2) times that. With ``noise="repeat"`` the two plays are identical."""
-    from shakerlab.signals import Channel, TimeHistory
     from shakerlab.twr.indicators import band_limit
+
+    from shakerlab.signals import Channel, TimeHistory
 
     n = 16000
     drive = TimeHistory(np.zeros((n, 6)), rig.sample_rate, [Channel(d, "m") for d in rig.drive_names])
@@ -77,8 +78,9 @@ def test_engine_floor_from_the_identification_matches_the_plant_noise(rig) -> No
     """On a linear plant with white sensor noise s per sample the identification's period
     scatter gives each sensor's noise s sqrt(2 B / fs) in the band, and the DOF noise through
     the sensor transform; the floor is that over the target's band RMS."""
-    from shakerlab.sensors import dof_matrix
     from shakerlab.twr.iteration import IdentificationOptions
+
+    from shakerlab.sensors import dof_matrix
 
     sigma = 0.02
     full = io.read(synth.bundled_target("IX"))

@@ -79,7 +79,7 @@ from shakerlab.twr.indicators import (
 from shakerlab.twr.inverse import band_window, pseudo_inverse
 from shakerlab.twr.space import SPACES, Space, target_kind
 
-from shakerlab.errors import ReplicationError, ShakerlabError
+from shakerlab.errors import Fix, ReplicationError, ShakerlabError
 from shakerlab.kinematics import DOF_NAMES, check_extensions
 
 if TYPE_CHECKING:
@@ -106,6 +106,14 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 Gain = float | Sequence[float] | Callable[[FloatArray], ArrayLike]
+
+#: Share of the target :meth:`Replication.reachability` judges on the rig file's nominal
+#: model. The nominal model is not the rig (its servo lag is first order, it has no oil
+#: columns): on the simulated Leuven rig XVIII at 2x its level needs a drive 1 % over a
+#: leg's velocity limit on the nominal model at full level and one within it on the
+#: identified model, so a target is refused before identification only when even 80 % of
+#: it is out of reach.
+REACH_CHECK_LEVEL = 0.8
 
 #: Envelope usage (largest share of stroke, velocity or acceleration) the identification
 #: excitation may reach even when the target's own drive uses less: below this the
@@ -706,9 +714,8 @@ class Replication:
         if abs(target.sample_rate - self.fs) > 1e-9 * self.fs:
             if not self.options.resample:
                 raise ReplicationError(
-                    f"target sample rate {target.sample_rate:g} Hz is not the rig's {self.fs:g} Hz "
-                    "(resample it, or pass resample=True)"
-                )
+                    f"target sample rate {target.sample_rate:g} Hz is not the rig's {self.fs:g} Hz",
+                    fix=Fix("resample", True, "resample it"))
             target = resample(target, self.fs)
         units_ok = {"m/s^2", "rad/s^2", "g", ""}
         for name, unit in zip(target.names, target.units, strict=True):
@@ -891,21 +898,25 @@ class Replication:
     def reachability(self) -> str | None:
         """Why the rig cannot replicate the target, from the rig file's nominal model; None if it can.
 
-        The drive the target needs through the nominal model (:meth:`Space.prior`:
-        kinematics and the servo lag at the nominal bandwidth, full gain) is checked
-        against stroke, velocity, acceleration and supply flow: what can be told before
-        anything moves. :meth:`identify` refuses an unreachable target with this reason.
+        The drive :data:`REACH_CHECK_LEVEL` of the target needs through the nominal model
+        (:meth:`Space.prior`: kinematics, the servo lag at the nominal bandwidth, tilted
+        gravity; full gain) is checked against stroke, velocity, acceleration and supply
+        flow: what can be told before anything moves. :meth:`identify` refuses an
+        unreachable target with this reason; the identified model judges the closer calls
+        (every drive is checked before it is played).
         """
         opts = self.options
         hinv = pseudo_inverse(self._model_on(None, self.line_frequencies), rcond=opts.rcond,
                               tikhonov=opts.tikhonov, output_weights=self.weights, window=self.window)
         zero = np.zeros((self.n_record, len(self.space.drive_names)))
-        drive = correct_drive(zero, self._desired, hinv, self.lines, taper=self.taper, rest=self._rest)
+        drive = correct_drive(zero, REACH_CHECK_LEVEL * self._desired, hinv, self.lines, taper=self.taper,
+                              rest=self._rest)
         msgs = self._envelope_messages(self.space.legs(self._played(drive)))
         if not msgs:
             return None
-        return (f"the target is beyond the rig's reach (nominal model of {self.rig.name}, before "
-                "identification): " + "; ".join(msgs))
+        return (f"the target is beyond the rig's reach: even {REACH_CHECK_LEVEL:.0%} of it needs a drive that "
+                f"leaves the envelope on the rig file's nominal model ({self.rig.name}, before identification): "
+                + "; ".join(msgs))
 
     # ------------------------------------------------------------------ model
     def _prior_on(self, f: FloatArray) -> ComplexArray:
