@@ -41,6 +41,21 @@ model where the drive moved (:func:`secant_update`), a Broyden-type quasi-Newton
 iteration; on the simulated hexapod it is what brings condition IX within 5 % in 5
 iterations.
 
+Operating level. The identification excites the legs independently, as fast as the
+target's drive moves them (:attr:`IdentificationOptions.level_rule`), but no further into
+the envelope than that drive goes: the rig's main non-linearity, seal friction, acts on
+leg velocity, and a model identified with slower legs sees it as damping of the
+oil-column modes that the target's drive, its legs sliding, does not meet; such a model
+predicts a correction's effect at 6-15 Hz several times too small, and corrections
+there diverge.
+
+Floor and stop. The identification's multisine periods are one drive played again and
+again; their scatter is the noise of one play (:class:`NoiseFloor`). A channel whose
+noise over its target RMS (its floor) exceeds ``tolerance / floor_factor`` is judged
+against ``floor_factor`` times its floor (:meth:`StopCriteria.tolerances`). A target the
+rig file's nominal model shows beyond the envelope or the supply flow is refused before
+identification (:meth:`Replication.reachability`).
+
 Counting: every play of a drive after identification is one iteration, the initial
 drive being the first. Indicators are computed on the target span in the target's own
 channels, target and response band-limited alike to the replication band.
@@ -1165,16 +1180,17 @@ class Replication:
             t_inv = pseudo_inverse(self._model_on(previous, self.line_frequencies), rcond=self.options.rcond,
                                    output_weights=self.weights, window=self.window)
             t_drive = correct_drive(zero, self._desired, t_inv, self.lines, taper=self.taper, rest=self._rest)
-            u_target = self._envelope_usage(self.space.legs(self._played(t_drive)))
+            u_target = self._envelope_usage(self.space.legs(self._played(t_drive)), acceleration=False)
             margin = min(margin, max(u_target, MIN_IDENTIFICATION_USAGE))
         level = 1.0
         records: list[tuple[FloatArray, FloatArray]] = []
         for _ in range(8):
             records = [(self.space.legs(scale * level * r), scale * level * r) for r in raw]
-            usage = max(self._envelope_usage(legs) for legs, _ in records)
-            if usage <= margin:
+            usage = max(max(self._envelope_usage(legs, acceleration=False) / margin,
+                            self._envelope_usage(legs) / io.envelope_margin) for legs, _ in records)
+            if usage <= 1.0:
                 break
-            level *= 0.97 * margin / usage
+            level *= 0.97 / usage
         else:
             raise ReplicationError("identification excitation cannot be brought inside the envelope")
         for legs, _ in records:
@@ -1183,13 +1199,14 @@ class Replication:
             design = design.scaled(scale * level)
         return records, design, level
 
-    def _envelope_usage(self, legs: FloatArray) -> float:
+    def _envelope_usage(self, legs: FloatArray, *, acceleration: bool = True) -> float:
+        """The largest share of stroke, velocity (and acceleration) ``legs`` use."""
         env = self.rig.envelope
         vel = np.gradient(legs, 1.0 / self.fs, axis=0)
-        acc = np.gradient(vel, 1.0 / self.fs, axis=0)
-        return float(max(np.max(np.abs(legs)) / env.half_stroke,
-                         np.max(np.abs(vel) / env.max_velocity[None, :]),
-                         np.max(np.abs(acc)) / env.max_acceleration))
+        use = max(np.max(np.abs(legs)) / env.half_stroke, np.max(np.abs(vel) / env.max_velocity[None, :]))
+        if acceleration:
+            use = max(use, np.max(np.abs(np.gradient(vel, 1.0 / self.fs, axis=0))) / env.max_acceleration)
+        return float(use)
 
     def _estimate(self, records: list[tuple[FloatArray, FloatArray]],
                   resp_space: list[FloatArray], design: Any) -> FRF:
