@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from shakerlab.drivers import open_backend
 from shakerlab.simulator.linear import LinearPlant
-from shakerlab.twr import FRF, Replication, StopCriteria
+from shakerlab.twr import FRF, IdentificationOptions, Replication, StopCriteria
 from shakerlab.twr.excitation import band_limited_noise
 
 from shakerlab import rig as rigfile
@@ -293,7 +293,9 @@ def test_too_short_pad_names_the_pad_that_works() -> None:
 
 def test_identification_estimates_the_plant_frf() -> None:
     plant = LinearPlant(RIG).open()
-    rep = Replication(RIG, plant, _target(16384), **_quiet(space="sensor"))
+    # the response rule: the excitation's predicted response RMS is the targets' (thesis, ch. 7.1)
+    rep = Replication(RIG, plant, _target(16384), identification=IdentificationOptions(level_rule="response"),
+                      **_quiet(space="sensor"))
     ident = rep.identify()
     frf = ident.frf
     assert frf.input_names == RIG.drive_names and frf.output_names == RIG.response_names
@@ -306,7 +308,7 @@ def test_identification_estimates_the_plant_frf() -> None:
     assert np.median(rel) < 1e-3 and rel.max() < 1e-2
     assert frf.distortion_variance is not None and frf.noise_variance is not None
     # excitation at the operating level: the predicted response RMS matches the targets'
-    assert ident.level == (1.0,) * Replication(RIG, plant, _target(16384)).options.identification.steps
+    assert ident.level == (1.0,) * rep.options.identification.steps
 
 
 def test_noise_identification_and_h1() -> None:

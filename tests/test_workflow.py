@@ -234,7 +234,9 @@ def test_replicate_play_compare_reproduces_the_verification_numbers(finished_run
         assert main(["compare", str(folder / "target.h5"), str(resp), "--json", str(cmp_json)]) == 0
         got = _rows(cmp_json)
         assert got.keys() == expected.keys()
-        worst = max(abs(got[k][m] - v) / max(1.0, abs(v)) for k, row in expected.items() for m, v in row.items())
+        # the indicators (the floor and tolerance are the replication's, not the two files')
+        worst = max(abs(got[k][m] - v) / max(1.0, abs(v)) for k, row in expected.items() for m, v in row.items()
+                    if m not in ("floor", "tolerance"))
         print(f"\nplay {extra}: compare against replicate's verification rows, worst difference {worst:.2e}")
         assert worst <= 1e-6
 
