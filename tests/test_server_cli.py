@@ -6,6 +6,7 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -31,19 +32,30 @@ def test_serve_monitor_and_remote_play(tmp_path) -> None:
         assert info["backend"] == "sim" and info["curve"] is False
         monitor = subprocess.Popen(
             [sys.executable, "-m", "shakerlab", "monitor", "--connect", info["endpoint"],
-             "--duration", "2.5", "--interval", "0.2", "--json", str(tmp_path / "monitor.json")],
+             "--interval", "0.2", "--json", str(tmp_path / "monitor.json")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # play only once the monitor prints telemetry (its start-up time varies with the machine's load)
+        watchdog = threading.Timer(60, monitor.kill)
+        watchdog.start()
+        assert monitor.stdout is not None
+        head = [monitor.stdout.readline() for _ in range(2)]
+        watchdog.cancel()
+        assert head[0].startswith("shakerlab monitor:") and " #" in head[1], head
         rig = load()
         fs = rig.sample_rate
         t = np.arange(int(1.5 * fs)) / fs
         x = 0.01 * np.sin(np.pi * t / t[-1]) ** 2 * np.sin(2 * np.pi * 2 * t)
         drive = TimeHistory(np.tile(x[:, None], 6), fs, [Channel(n, "m") for n in rig.drive_names])
-        time.sleep(0.8)    # the monitor is up
         with open_backend("remote", rig, connect=info["endpoint"], client_name="cli-test") as r:
+            t_arm = time.monotonic()
             r.arm()
+            t_play = time.monotonic()
             response = r.play(drive)
+            t_end = time.monotonic()
             r.disarm()
+        monitor.send_signal(signal.SIGINT)   # ends the watch; the summary is written
         out, err = monitor.communicate(timeout=30)
+        print(f"\narm {t_play - t_arm:.2f} s, play {t_end - t_play:.2f} s\n{out}")
         assert monitor.returncode == 0, err
         summary = json.loads((tmp_path / "monitor.json").read_text())
         serve.send_signal(signal.SIGTERM)

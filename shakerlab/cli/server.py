@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from typing import Any
@@ -68,7 +69,8 @@ def register(sub: Any) -> None:
     m = sub.add_parser(
         "monitor", help="print a rig server's live telemetry",
         description="Subscribe to a rig server's telemetry and print state, lease, play progress, "
-        "leg positions and channel peaks. Keeps waiting through a server restart.",
+        "leg positions and channel peaks. Keeps waiting through a server restart. Ctrl-C (or SIGTERM) "
+        "ends the watch like --duration, and the --json summary is still written.",
     )
     m.add_argument("--connect", default="tcp://127.0.0.1:5555", help="the server's command endpoint")
     _curve_client_args(m)
@@ -191,6 +193,10 @@ def monitor_command(args: argparse.Namespace) -> int:
     states: list[str] = []
     last: dict[str, Any] | None = None
     peaks: list[float | None] = []
+    def _interrupted(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous_term = signal.signal(signal.SIGTERM, _interrupted)
     try:
         while True:
             now = time.monotonic()
@@ -242,7 +248,10 @@ def monitor_command(args: argparse.Namespace) -> int:
                 print(_fmt_line(h, peaks), flush=True)
                 last_print = now
                 peaks = [None] * len(peaks)
+    except KeyboardInterrupt:
+        pass  # Ctrl-C or SIGTERM ends the watch like --duration: the summary is still written
     finally:
+        signal.signal(signal.SIGTERM, previous_term)
         sub.close()
         client.close()
     elapsed = time.monotonic() - t0
