@@ -175,3 +175,19 @@ def test_a_drive_made_for_another_rig_file_is_refused_in_one_line(rig, tmp_path)
             sup.play(drive)
         assert sup.state is RigState.ARMED
         np.testing.assert_array_equal(sup.inner.status().leg_positions, before)
+
+
+def test_check_drive_refuses_a_drive_made_for_another_rig_file_as_play_does(rig, tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from shakerlab import io
+    from shakerlab.cli import main
+    from shakerlab.io.header import drive_header
+
+    n = int(rig.sample_rate)
+    drive = th(rig, np.zeros((n, 6))).with_metadata(drive_header(rig, target="T.rsp", span=(0, n)))
+    path = tmp_path / "drive.drv"
+    io.write(path, drive)
+    assert main(["check-drive", str(path)]) == 0
+    heavy = _variant(tmp_path, "heavy", 'mass = "500 kg"', 'mass = "600 kg"')
+    assert main(["check-drive", "--rig", str(heavy.source), str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"{path} was made for rig 'leuven-hexapod'" in err and str(heavy.source) in err

@@ -2,7 +2,8 @@
 
 Exit status 0 when the drive fits the rig and stays in the envelope, 1 when it leaves
 the envelope (each violation says which leg, when and by how much), 2 when the file
-cannot be read or does not match the rig (channels, rate, units).
+cannot be read or does not match the rig (channels, rate, units, or a header naming
+another rig or rig file: the check ``shakerlab play`` makes before anything moves).
 
 JSON: ``{"ok": bool, "drive": path, "rig": name, "n_samples": int, "duration": s,
 "violations": [str], "peaks": {"extension": [6 m], "velocity": [6 m/s],
@@ -31,10 +32,12 @@ def check_drive_command(args: argparse.Namespace) -> int:
     from shakerlab import rig as rigmod
     from shakerlab.cli._common import write_json
     from shakerlab.drivecheck import check_drive
+    from shakerlab.drivers.supervisor import check_drive_header
     from shakerlab.errors import SignalError
 
     rig = rigmod.load(args.rig)
     drive = io.read(args.drive)
+    check_drive_header(rig, drive, args.drive)
     try:
         result = check_drive(rig, drive)
     except SignalError as exc:
