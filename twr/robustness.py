@@ -35,6 +35,7 @@ Every play of a case has fresh sensor noise (:class:`~shakerlab.simulator.Simula
 from __future__ import annotations
 
 import math
+import sys
 import tempfile
 import time
 from collections.abc import Sequence
@@ -497,8 +498,29 @@ def bench_robustness(quick: bool = False, *, out: Path | None = None, **kw: Any)
     with tempfile.TemporaryDirectory(prefix="shakerlab-robustness-") as tmp:
         folder = out or Path(tmp)
         p = plan(quick=quick, out=folder)
-        cases = [run_case(p.variants[vi], p.targets[ti], **kw) for vi, ti in p.pairs]
+        cases = []
+        for k, (vi, ti) in enumerate(p.pairs, 1):
+            c = run_case(p.variants[vi], p.targets[ti], **kw)
+            cases.append(c)
+            # a line per case as it ends (the full family takes an hour or more)
+            print(f"robustness case {k}/{len(p.pairs)}: {_case_line(c)}", file=sys.stderr, flush=True)
     return summarise(cases, p.rejected)
+
+
+def _case_line(c: dict[str, Any]) -> str:
+    head = f"{c['rig']} x {c['target']}"
+    if c.get("status") != "ok":
+        return f"{head}: {c.get('status')} ({c.get('reason', '')})"
+    return f"{head}: {_outcome(c)}, {c['wall_s']:.0f} s"
+
+
+def _outcome(c: dict[str, Any]) -> str:
+    """A finished case in one phrase: plays to tolerance, final, first play, growth, baseline."""
+    reached = c["plays_to_tolerance"]
+    return (f"plays {reached if reached is not None else '>' + str(c['plays'])}, "
+            f"final {c['final_worst']:.3f} ({c['final_ratio_to_tolerance']:.2f} x tol), "
+            f"first {c['first_worst']:.2f}, growth {100 * c['largest_growth']:.0f} %, "
+            f"classic/ours {c.get('classic_over_ours', float('nan')):.1f}")
 
 
 def summarise(cases: list[dict[str, Any]], rejected: Sequence[str] = ()) -> dict[str, Any]:
@@ -513,10 +535,7 @@ def summarise(cases: list[dict[str, Any]], rejected: Sequence[str] = ()) -> dict
         floors = " ".join(f"{n} {f:.3f}" for n, f in zip(c["names"], c["floor"], strict=True))
         reached = c["plays_to_tolerance"]
         rows[key] = {
-            "value": (f"plays {reached if reached is not None else '>' + str(c['plays'])}, "
-                      f"final {c['final_worst']:.3f} ({c['final_ratio_to_tolerance']:.2f} x tol), "
-                      f"first {c['first_worst']:.2f}, growth {100 * c['largest_growth']:.0f} %, "
-                      f"classic/ours {c.get('classic_over_ours', float('nan')):.1f}"),
+            "value": _outcome(c),
             "goal": f"floor {floors}",
             "ok": bool(reached is not None and reached <= 6 and c["first_worst"] < 1.0
                        and c["largest_growth"] <= 0.10),
