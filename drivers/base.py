@@ -19,6 +19,7 @@ Data conventions:
 
 from __future__ import annotations
 
+import collections
 import enum
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
@@ -37,6 +38,9 @@ if TYPE_CHECKING:
     from shakerlab.signals import Channel, TimeHistory
 
 FloatArray = NDArray[np.float64]
+
+#: ``observer(setpoints, response)`` after each streamed block (:meth:`RigInterface.add_observer`)
+BlockObserver = Callable[[FloatArray, FloatArray], None]
 
 
 class RigState(enum.Enum):
@@ -90,6 +94,7 @@ class RigInterface(ABC):
         self.rig = rig
         self._state = RigState.CLOSED
         self._alarms: list[str] = []
+        self._observers: list[BlockObserver] = []
 
     # ------------------------------------------------------------- primitives
     @abstractmethod
@@ -208,6 +213,21 @@ class RigInterface(ABC):
     def status(self) -> RigStatus:
         return RigStatus(self._state, self.name, self._leg_positions(), list(self._alarms), self._health())
 
+    def add_observer(self, observer: BlockObserver) -> None:
+        """Call ``observer(setpoints, response)`` after every block this rig streams.
+
+        ``setpoints`` is the ``(n, 6)`` block sent, ``response`` its ``(n, n_response)``
+        response; the call runs in the thread that streams, between blocks, so it may
+        read :meth:`status`. An exception it raises stops the stream as any error does
+        (the rig is ramped home). Used by live monitors (the operator console).
+        """
+        self._observers.append(observer)
+
+    def remove_observer(self, observer: BlockObserver) -> None:
+        """Stop calling ``observer`` (no error when it was not added)."""
+        if observer in self._observers:
+            self._observers.remove(observer)
+
     def _require(self, *states: RigState, action: str) -> None:
         if self._state not in states:
             allowed = " or ".join(s.value for s in states)
@@ -246,6 +266,8 @@ class RigInterface(ABC):
         self._require(RigState.ARMED, action="stream")
         self._state = RigState.PLAYING
 
+        sent: collections.deque[FloatArray] = collections.deque()
+
         def checked() -> Iterator[FloatArray]:
             last = np.zeros((1, 6))
             for block in blocks:
@@ -256,11 +278,16 @@ class RigInterface(ABC):
                 if sp.size == 0:
                     continue
                 last = sp[-1:]
+                sent.append(sp)
                 yield sp
 
         try:
             self._start_stream()
-            yield from self._stream_blocks(checked())
+            for response in self._stream_blocks(checked()):
+                block = sent.popleft()
+                for observer in list(self._observers):
+                    observer(block, response)
+                yield response
         except BaseException:
             if self._state is RigState.PLAYING:
                 try:

@@ -36,6 +36,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "shakerlab.cli.checkdrive",
     "shakerlab.cli.bench",
     "shakerlab.cli.server",
+    "shakerlab.cli.operator",
     "shakerlab.cli.evaluate",
 )
 

@@ -83,24 +83,36 @@ def play_drive(rig: Any, drive: Any, *, backend: str = "sim", keep_dc: bool = Fa
             fit the rig (channels, rate, units, envelope); nothing moved.
         SignalFileError: a span in the header that does not lie within the drive.
     """
+    from shakerlab.drivers import open_backend
+    from shakerlab.drivers.supervisor import check_drive_header
+
+    check_drive_header(rig, drive, name)   # before anything is opened
+    with open_backend(backend, rig, **config) as r:
+        return play_drive_on(r, rig, drive, keep_dc=keep_dc, dof=dof, block=block, whole=whole, name=name,
+                             backend=backend)
+
+
+def play_drive_on(r: Any, rig: Any, drive: Any, *, keep_dc: bool = False, dof: bool = False,
+                  block: int | None = None, whole: bool = False, name: str = "drive",
+                  backend: str = "sim") -> Any:
+    """:func:`play_drive` on the open rig interface ``r`` (armed here, disarmed after): the
+    static part measured in a pre-roll at home, the drive, the span cut and the header."""
     import numpy as np
 
-    from shakerlab.drivers import open_backend
     from shakerlab.drivers.supervisor import check_drive_header
     from shakerlab.io.header import RESPONSE, TIME_TYPE, rig_fingerprint, span_of
     from shakerlab.signals import Channel, TimeHistory
 
-    check_drive_header(rig, drive, name)   # before anything is opened
+    check_drive_header(rig, drive, name)
     span = span_of(drive, name)
-    with open_backend(backend, rig, **config) as r:
-        setpoints = r.validate_drive(drive)  # refuse a bad drive before anything moves
-        del setpoints
-        r.arm()
-        n_pre = max(1, int(round(PREROLL * rig.sample_rate)))
-        pre = TimeHistory(np.zeros((n_pre, 6)), rig.sample_rate, [Channel(n, "m") for n in rig.drive_names])
-        static = r.play(pre)
-        response = r.play(drive, block_size=block)
-        r.disarm()
+    setpoints = r.validate_drive(drive)  # refuse a bad drive before anything moves
+    del setpoints
+    r.arm()
+    n_pre = max(1, int(round(PREROLL * rig.sample_rate)))
+    pre = TimeHistory(np.zeros((n_pre, 6)), rig.sample_rate, [Channel(n, "m") for n in rig.drive_names])
+    static = r.play(pre)
+    response = r.play(drive, block_size=block)
+    r.disarm()
     data = np.array(response.data)
     if not keep_dc:
         offsets = np.array([static.column(n).mean() for n in response.names])

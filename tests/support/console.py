@@ -1,0 +1,79 @@
+"""The operator console as the browser tests use it: a ``shakerlab console`` process and
+headless Chromium (Debian's ``chromium`` and ``chromium-driver``; nothing is downloaded)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+CHROMIUM = os.environ.get("SHAKERLAB_CHROMIUM", "/usr/bin/chromium")
+CHROMEDRIVER = os.environ.get("SHAKERLAB_CHROMEDRIVER", "/usr/bin/chromedriver")
+#: flags without which the browser reaches for the network (refused on a closed network)
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                  "--disable-dev-shm-usage", "--window-size=1400,1000")
+
+
+class ConsoleProcess:
+    """``shakerlab console ARGS --http 127.0.0.1:0 --json F`` until :meth:`stop` (SIGTERM)."""
+
+    def __init__(self, folder: Path, *args: str, timeout: float = 90.0) -> None:
+        self.folder = folder
+        info = folder / "console.json"
+        info.unlink(missing_ok=True)
+        self.log = open(folder / "console.log", "w")  # noqa: SIM115 - closed in stop()
+        cmd = [sys.executable, "-m", "shakerlab", "console", "--http", "127.0.0.1:0", "--json", str(info), *args]
+        self.proc = subprocess.Popen(cmd, cwd=folder, stdout=self.log, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + timeout
+        while not info.exists():
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError(f"console did not start: {(folder / 'console.log').read_text()}")
+            time.sleep(0.1)
+        data = json.loads(info.read_text())
+        self.url: str = data["url"]
+        self.pid: int = data["pid"]
+
+    def stop(self) -> int | None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+        self.log.close()
+        return self.proc.returncode
+
+
+def chromium(width: int = 1400, height: int = 1000) -> Any:
+    """A headless Chromium driven by Selenium with a fresh profile (quit it when done)."""
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for flag in CHROMIUM_FLAGS:
+        opts.add_argument(flag)
+    opts.add_argument(f"--window-size={width},{height}")
+    opts.add_argument(f"--user-data-dir={tempfile.mkdtemp(prefix='shakerlab-chromium-')}")
+    return webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+
+
+def wait_for(predicate: Any, timeout: float, what: str, interval: float = 0.05) -> Any:
+    """Poll ``predicate()`` until it returns something truthy; AssertionError naming ``what`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(interval)

@@ -1,0 +1,312 @@
+"""The operator console in a real browser: headless Chromium (Selenium) on ``shakerlab console``
+with the simulated rig.
+
+The page is read through the testability convention only (``data-rig-state``,
+``data-leg``, ``data-telemetry-seq``, ``data-action``, ``data-iteration``). The numbers
+checked come from outside the console: the setpoints of the drives played (a 5 mm hold,
+home), the run file the replication wrote.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+from selenium.webdriver.common.action_chains import ActionChains
+from selenium.webdriver.common.by import By
+from selenium.webdriver.common.keys import Keys
+from selenium.webdriver.support.ui import Select
+from support.console import ConsoleProcess, chromium, wait_for
+from test_workflow import short_target
+
+from shakerlab import io
+from shakerlab.signals import Channel, TimeHistory
+
+FS = 800.0
+HOLD_MM = 5.0
+
+
+def _drive(path: Path, legs_m: np.ndarray) -> None:
+    io.write(path, TimeHistory(legs_m, FS, [Channel(f"leg{k + 1}", "m") for k in range(6)]))
+
+
+def _hold_drive(path: Path) -> None:
+    """Every leg: a raised-cosine ramp to +5 mm over 1 s, 3 s at +5 mm, a ramp home over 1 s."""
+    ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(int(FS)) / FS)
+    x = np.concatenate([ramp, np.ones(int(3 * FS)), ramp[::-1], np.zeros(10)]) * HOLD_MM * 1e-3
+    _drive(path, np.tile(x[:, None], 6))
+
+
+def _sine_drive(path: Path, seconds: float = 40.0) -> None:
+    """Every leg 8 mm at 0.5 Hz (legs in three phases), faded in and out over 1 s."""
+    t = np.arange(int(seconds * FS)) / FS
+    fade = np.clip(np.minimum(t, t[-1] - t), 0.0, 1.0)
+    x = np.column_stack([8e-3 * fade * np.sin(2 * np.pi * 0.5 * t + k * np.pi / 3) for k in range(6)])
+    _drive(path, x)
+
+
+@pytest.fixture(scope="module")
+def realtime_console(tmp_path_factory):
+    """A console on the simulated rig paced to the wall clock, with two drives to play."""
+    folder = tmp_path_factory.mktemp("console-rt")
+    (folder / "runs" / "drives").mkdir(parents=True)
+    _hold_drive(folder / "runs" / "drives" / "hold.h5")
+    _sine_drive(folder / "runs" / "drives" / "sine.h5")
+    console = ConsoleProcess(folder, "--runs", "runs", "--realtime")
+    yield console
+    assert console.stop() == 0, (folder / "console.log").read_text()
+
+
+@pytest.fixture(scope="module")
+def sim_console(tmp_path_factory):
+    """A console on the simulated rig (unpaced) with a 6 s target under its runs folder."""
+    folder = tmp_path_factory.mktemp("console-sim")
+    (folder / "runs" / "targets").mkdir(parents=True)
+    short_target(folder / "runs" / "targets" / "short.h5", seconds=6.0)
+    console = ConsoleProcess(folder, "--runs", "runs")
+    yield console
+    assert console.stop() == 0, (folder / "console.log").read_text()
+
+
+@pytest.fixture
+def browser():
+    d = chromium()
+    yield d
+    d.quit()
+
+
+@pytest.fixture
+def second_browser():
+    d = chromium()
+    yield d
+    d.quit()
+
+
+# --------------------------------------------------------------------------- page helpers
+def state(d) -> str:
+    return d.find_element(By.CSS_SELECTOR, "[data-rig-state]").get_attribute("data-rig-state")
+
+
+def legs_mm(d) -> list[float]:
+    out = []
+    for k in range(1, 7):
+        text = d.find_element(By.CSS_SELECTOR, f'[data-leg="{k}"]').text
+        out.append(float(text) if text not in ("", "–") else float("nan"))
+    return out
+
+
+def seq(d) -> int:
+    return int(d.find_element(By.CSS_SELECTOR, "[data-telemetry-seq]").get_attribute("data-telemetry-seq"))
+
+
+def job_text(d) -> str:
+    return d.find_element(By.ID, "job").text
+
+
+def open_page(d, url: str, name: str) -> None:
+    d.get(f"{url}?name={name}")
+    wait_for(lambda: seq(d) > 0, 15, "the first telemetry update")
+
+
+def take_control(d) -> None:
+    d.find_element(By.ID, "control-btn").click()
+    wait_for(lambda: "you control" in d.find_element(By.ID, "control-text").text, 5, "control of the rig")
+
+
+def release_control(d) -> None:
+    if "you control" in d.find_element(By.ID, "control-text").text:
+        d.find_element(By.ID, "control-btn").click()
+        wait_for(lambda: "you control" not in d.find_element(By.ID, "control-text").text, 5, "control released")
+
+
+def play(d, drive: str) -> None:
+    wait_for(lambda: drive in [o.text for o in Select(d.find_element(By.ID, "drive")).options], 5, f"drive {drive}")
+    Select(d.find_element(By.ID, "drive")).select_by_visible_text(drive)
+    d.find_element(By.CSS_SELECTOR, '[data-action="play"]').click()
+    wait_for(lambda: state(d) == "playing", 15, "the rig playing")
+
+
+def send(d, op: str, args: dict | None = None) -> dict:
+    """A console message from the page's own connection; the reply (ok or error)."""
+    return d.execute_async_script(
+        "const done = arguments[arguments.length - 1];"
+        "window.shakerlabConsole.send(arguments[0], arguments[1]).then("
+        "r => done({ok: true, result: r}), e => done({ok: false, type: e.type, message: e.message}));",
+        op, args or {})
+
+
+# --------------------------------------------------------------------------- tests
+def test_page_shows_the_live_legs_of_the_rig(realtime_console, browser):
+    d = browser
+    open_page(d, realtime_console.url, "operator")
+    first = seq(d)
+    wait_for(lambda: seq(d) >= first + 5, 5, "telemetry updates")
+    assert state(d) == "disarmed"
+    assert np.all(np.abs(legs_mm(d)) < 0.05), legs_mm(d)          # at home, mid-stroke
+    take_control(d)
+    play(d, "drives/hold.h5")
+    # the drive holds every leg at +5 mm for 3 s: the page shows the legs there, live
+    wait_for(lambda: min(legs_mm(d)) > HOLD_MM - 0.2, 10, "the legs at the 5 mm hold")
+    held = np.array(legs_mm(d))
+    assert state(d) == "playing"
+    assert np.all(np.abs(held - HOLD_MM) < 0.2), held
+    wait_for(lambda: state(d) == "disarmed", 15, "the play's end")
+    assert np.all(np.abs(legs_mm(d)) < 0.1), legs_mm(d)
+    assert "done" in job_text(d)
+    release_control(d)
+
+
+def test_abort_from_the_page_brings_the_rig_to_rest(realtime_console, browser):
+    d = browser
+    open_page(d, realtime_console.url, "operator")
+    take_control(d)
+    play(d, "drives/sine.h5")
+    wait_for(lambda: max(np.abs(legs_mm(d))) > 3.0, 10, "the legs moving")
+    d.find_element(By.CSS_SELECTOR, '[data-action="abort"]').click()
+    wait_for(lambda: state(d) == "fault", 5, "the rig stopped after the abort")
+    wait_for(lambda: "aborted" in job_text(d), 5, "the job aborted")
+    # ramped home: every leg back at mid-stroke, and it stays there (the 40 s drive is not going on)
+    wait_for(lambda: np.all(np.abs(legs_mm(d)) < 0.3), 3, "the legs home")
+    time.sleep(1.0)
+    assert state(d) == "fault"
+    assert np.all(np.abs(legs_mm(d)) < 0.3), legs_mm(d)
+    d.find_element(By.CSS_SELECTOR, '[data-action="reset"]').click()
+    wait_for(lambda: state(d) == "disarmed", 5, "reset")
+    release_control(d)
+
+
+def test_estop_from_a_second_view_only_browser_latches(realtime_console, browser, second_browser):
+    a, b = browser, second_browser
+    open_page(a, realtime_console.url, "operator")
+    open_page(b, realtime_console.url, "visitor")
+    take_control(a)
+    wait_for(lambda: "operator" in b.find_element(By.ID, "control-text").text, 5, "b seeing who controls")
+    # b is view-only: its control buttons are disabled and the console refuses its control messages
+    for action in ("replicate", "play", "abort", "reset"):
+        assert not b.find_element(By.CSS_SELECTOR, f'[data-action="{action}"]').is_enabled(), action
+    assert b.find_element(By.CSS_SELECTOR, '[data-action="estop"]').is_enabled()
+    refused = send(b, "abort")
+    assert not refused["ok"] and "view-only" in refused["message"], refused
+    refused = send(b, "control", {"take": True})
+    assert not refused["ok"] and "held by operator" in refused["message"], refused
+    play(a, "drives/sine.h5")
+    wait_for(lambda: max(np.abs(legs_mm(a))) > 3.0, 10, "the legs moving")
+    ActionChains(b).send_keys(Keys.ESCAPE).perform()          # the e-stop's keyboard shortcut
+    wait_for(lambda: state(b) == "estop" and state(a) == "estop", 3, "e-stop on both pages")
+    wait_for(lambda: "estopped" in job_text(a), 5, "the job e-stopped")
+    frozen = np.array(legs_mm(a))
+    time.sleep(1.5)
+    assert state(a) == state(b) == "estop"                      # latched
+    assert np.allclose(legs_mm(a), frozen, atol=0.05)            # valves closed: nothing moves
+    refused = send(b, "reset")
+    assert not refused["ok"] and "view-only" in refused["message"], refused
+    assert state(a) == "estop"
+    a.find_element(By.CSS_SELECTOR, '[data-action="reset"]').click()
+    wait_for(lambda: state(a) == "disarmed" and state(b) == "disarmed", 5, "reset by the controller")
+    release_control(a)
+
+
+def test_replication_from_the_page_shows_iteration_rows_as_they_complete(sim_console, browser, tmp_path):
+    import h5py
+
+    d = browser
+    open_page(d, sim_console.url, "operator")
+    take_control(d)
+    wait_for(lambda: "targets/short.h5" in [o.text for o in Select(d.find_element(By.ID, "target")).options],
+             5, "the target in the list")
+    Select(d.find_element(By.ID, "target")).select_by_visible_text("targets/short.h5")
+    d.find_element(By.CSS_SELECTOR, "#options summary").click()
+    for field, value in (("max-iterations", "3"), ("band-lo", "2"), ("band-hi", "20"),
+                         ("realisations", "2"), ("steps", "1")):
+        e = d.find_element(By.ID, field)
+        e.clear()
+        e.send_keys(value)
+    Select(d.find_element(By.ID, "period")).select_by_visible_text("1024")
+    d.find_element(By.CSS_SELECTOR, '[data-action="replicate"]').click()
+    seen: dict[str, tuple[float, str]] = {}
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 180:
+        job = job_text(d)
+        for row in d.find_elements(By.CSS_SELECTOR, "[data-iteration]"):
+            seen.setdefault(row.get_attribute("data-iteration"), (time.monotonic() - t0, job))
+        if job.startswith("replicate") and ("done" in job or "failed" in job):
+            break
+        time.sleep(0.05)
+    assert "done" in job_text(d), job_text(d)
+    # the rows came one by one while the replication ran, not all at the end
+    assert list(seen) == ["1", "2", "3"], seen
+    assert all("running" in job for _t, job in seen.values()), seen
+    assert seen["1"][0] < seen["2"][0] < seen["3"][0]
+    d.save_screenshot(str(tmp_path / "console.png"))
+    if os.environ.get("SHAKERLAB_SCREENSHOT"):
+        shutil.copy(tmp_path / "console.png", os.environ["SHAKERLAB_SCREENSHOT"])
+    # each row holds the true RMS error ratios the run file stored for that iteration
+    runs = [p for p in (sim_console.folder / "runs").iterdir() if (p / "run.h5").is_file()]
+    assert len(runs) == 1
+    with h5py.File(runs[0] / "run.h5", "r") as fh:
+        for k in ("1", "2", "3"):
+            ind = json.loads(fh["iterations"][f"{int(k):04d}"].attrs["indicators"])["indicators"]
+            stored = ind["rms_ratio (sqrt(sum e^2/sum t^2))"]
+            cells = [c.text for c in d.find_elements(By.CSS_SELECTOR, f'[data-iteration="{k}"] td')]
+            shown = [float(c) for c in cells[1:1 + len(stored)]]
+            assert shown == pytest.approx([stored[n] for n in ind["channels"]], abs=6e-5), (k, shown, stored)
+    # the finished run is listed and its report served (written after the job, in the background)
+    link = wait_for(lambda: d.find_elements(By.CSS_SELECTOR, f'[data-run="{runs[0].name}"] a'), 240, "the report")
+    html = urllib.request.urlopen(link[0].get_attribute("href"), timeout=10).read().decode()
+    assert "Replication report" in html and "not converged" in html
+    release_control(d)
+
+
+def test_non_loopback_bind_without_a_token_is_refused(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "shakerlab", "console", "--http", "0.0.0.0:0",
+                           "--json", str(tmp_path / "c.json"), "--runs", str(tmp_path / "runs")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc
+    assert "refusing to serve the console on 0.0.0.0" in proc.stderr and "--token-file" in proc.stderr
+    assert not (tmp_path / "c.json").exists() and not (tmp_path / "runs").exists()
+
+
+def test_with_a_token_every_page_and_websocket_needs_it(tmp_path, browser):
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    token = "t0k3n-" + "x" * 26
+    (tmp_path / "token").write_text(token + "\n")
+    console = ConsoleProcess(tmp_path, "--runs", "runs", "--token-file", str(tmp_path / "token"),
+                             "--http", "0.0.0.0:0")
+    try:
+        assert console.url.startswith("http://0.0.0.0:")
+        url = console.url.replace("0.0.0.0", "127.0.0.1")
+        for path in ("", "static/console.js", "runs/x/report/index.html"):
+            with pytest.raises(urllib.error.HTTPError) as err:
+                urllib.request.urlopen(url + path, timeout=10)
+            assert err.value.code == 401, path
+        with pytest.raises(urllib.error.HTTPError) as err:
+            urllib.request.urlopen(f"{url}?token=wrong{token}", timeout=10)
+        assert err.value.code == 401
+        ws_url = url.replace("http://", "ws://") + "ws"
+        with pytest.raises(InvalidStatus):
+            connect(ws_url, open_timeout=10).close()
+        with connect(f"{ws_url}?token={token}", open_timeout=10) as ws:
+            assert json.loads(ws.recv())["type"] == "welcome"
+        # a page of another site may watch (it has the token) but not take control
+        with connect(f"{ws_url}?token={token}", origin="http://evil.example", open_timeout=10) as ws:
+            ws.send(json.dumps({"op": "control", "id": 1, "args": {"take": True}}))
+            reply = next(m for m in map(json.loads, iter(ws.recv, None)) if m["type"] == "reply")
+            assert not reply["ok"] and "origin" in reply["error"]["message"]
+        # the browser: the address with the token sets a cookie; the page then works without it
+        browser.get(f"{url}?token={token}")
+        wait_for(lambda: seq(browser) > 0, 15, "telemetry with the token cookie")
+        assert browser.current_url == url
+        assert state(browser) == "disarmed"
+    finally:
+        assert console.stop() == 0
