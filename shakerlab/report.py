@@ -33,10 +33,12 @@ and writes into ``out_dir``:
 ``singular_values.png``
     the FRF's singular values per frequency and its condition number.
 
-The page also holds the header (rig, status, reason, band, tolerance, software version,
-timestamps), the settings, the identification summary, the final error indicators per
-channel and DOF (every key the TWR engine stored), the per-iteration history and the
-comfort table (weighted r.m.s. and VDV of target and response per DOF, with the
+The page leads with the verdict (status and reason), the final error indicators per DOF
+and the figures (spectra, time domain, convergence with the per-iteration history); then
+the indicators per channel (every key the TWR engine stored) and the comfort table; the
+run's header (rig, band, tolerance, software version, timestamps), the settings, the
+identification summary and the identification figures come last, collapsed. The comfort
+table (weighted r.m.s. and VDV of target and response per DOF, with the
 combined values of thesis eq. 2.5 and 3.2; from the indicators when they carry them,
 otherwise computed with :func:`shakerlab.comfort.dof_comfort`).
 
@@ -1456,6 +1458,8 @@ td.ok{background:#e3f4e6}td.bad{background:#fbe3e1}tr.sum th,tr.sum td{font-weig
 .scroll{overflow-x:auto}figure{margin:10px 0 22px}figure img{max-width:100%;height:auto;border:1px solid #e2e6ec}
 figcaption{color:#444;font-size:13px;margin-top:4px}.note{color:#555;font-size:13px}
 small{color:#666;font-weight:400}code{background:#f3f3f3;padding:0 3px}
+details{margin:24px 0 8px;border:1px solid #d8dde6;border-radius:4px;padding:4px 12px}
+details>summary{cursor:pointer;font-size:17px;font-weight:600;padding:4px 0}
 """
 
 
@@ -1501,25 +1505,21 @@ def _html_page(run: _Run, channels: _Spectra, dofs: _Spectra | None, err: _Error
         f"<h1>Replication report: {html.escape(rig_name)}</h1>",
         f'<p><span class="status {badge_cls}">{html.escape(badge_txt)}</span> '
         f"{html.escape(reason)}</p>",
-        '<div class="cols"><div><h3>Run</h3>', _kv_table(header), "</div>",
-        "<div><h3>Settings</h3>", _kv_table(_flatten(run.settings).items()) if run.settings else "<p>–</p>",
     ]
-    if run.identification is not None:
-        parts += ["<h3>Identification</h3>", _kv_table(_flatten(run.identification[3]).items())]
-    parts.append("</div></div>")
-
+    # the verdict, the per-DOF table, the figures; the rest below, the details collapsed
+    dof_part: list[str] = []
+    other_part: list[str] = []
     final = run.final_record
-    parts.append("<h2>Final error indicators</h2>")
     if final is not None:
-        parts.append(f'<p class="note">From the {html.escape(run.final_label)} indicators, band '
-                     f"{html.escape(_band_text(run.band))}; green: true RMS error ratio within "
-                     f"the tolerance {run.tolerance:g}, red: above it.</p>")
+        note = (f'<p class="note">From the {html.escape(run.final_label)} indicators, band '
+                f"{html.escape(_band_text(run.band))}; green: true RMS error ratio within "
+                f"the tolerance {run.tolerance:g}, red: above it.</p>")
         hints = {"channels": tuple(channels.target.names), "dofs": _DOF_NAMES}
         scalars: dict[str, Any] = {
             k: v for k, v in final.indicators.items()
             if (_is_number(v) or isinstance(v, (str, bool))) and k not in ("converged", "reason")}
         any_entries = False
-        for title, group, labels in (("Per channel", "channels", None), ("Per DOF", "dofs", _DOF_LABELS)):
+        for title, group, labels in (("Per DOF", "dofs", _DOF_LABELS), ("Per channel", "channels", None)):
             entries = _indicator_group(final.indicators, group, hints[group])
             scalars.update({f"{group}: {k}": v for k, v in _group_scalars(final.indicators, group).items()})
             if not entries:
@@ -1528,21 +1528,19 @@ def _html_page(run: _Run, channels: _Spectra, dofs: _Spectra | None, err: _Error
             main = {n: {k: v for k, v in m.items() if not k.startswith("psd_error_db")}
                     for n, m in entries.items()}
             psd = {n: {k: v for k, v in m.items() if k.startswith("psd_error_db")} for n, m in entries.items()}
-            parts += [f"<h3>{title}</h3>", _metrics_table(main, run.tolerance, labels)]
+            (dof_part if group == "dofs" else other_part).extend([f"<h3>{title}</h3>", _metrics_table(main, run.tolerance, labels)])
             if any(psd.values()):
-                parts += [f"<h3>{title}: PSD error per band, 10 log10(P_response/P_target) [dB]</h3>",
-                          _metrics_table(psd, run.tolerance, labels, strip="psd_error_db ")]
+                other_part += [f"<h3>{title}: PSD error per band, 10 log10(P_response/P_target) [dB]</h3>",
+                               _metrics_table(psd, run.tolerance, labels, strip="psd_error_db ")]
         if scalars:
-            parts += ["<h3>Other indicators</h3>", _kv_table(scalars.items())]
+            other_part += ["<h3>Other indicators</h3>", _kv_table(scalars.items())]
         if not any_entries:
             computed = {n: {"rms_error_ratio": pts[-1][1]} for n, pts in err.values["channels"].items()}
-            parts += ["<p>The stored indicators hold no per-channel entries; true RMS error ratio "
-                      "computed from target and response:</p>", _metrics_table(computed, run.tolerance)]
+            dof_part += ["<p>The stored indicators hold no per-channel entries; true RMS error ratio "
+                         "computed from target and response:</p>", _metrics_table(computed, run.tolerance)]
+        parts += ["<h2>Final error indicators</h2>", note, *dof_part]
     else:
-        parts.append("<p>No iteration in the run file.</p>")
-
-    parts.append("<h2>Comfort values (target against response)</h2>")
-    parts.append(_comfort_html(comfort))
+        parts += ["<h2>Final error indicators</h2>", "<p>No iteration in the run file.</p>"]
 
     parts.append("<h2>Spectra</h2>")
     parts += [_figure_html(figures.get("psd_channels")), _figure_html(figures.get("psd_dofs"))]
@@ -1555,7 +1553,19 @@ def _html_page(run: _Run, channels: _Spectra, dofs: _Spectra | None, err: _Error
                      f"({', '.join(sorted(err.computed))}), it was computed from the stored target "
                      "and response, band-limited alike.</p>")
     parts.append(_iteration_table(run, err))
-    parts.append("<h2>Identification: FRF, coherence, singular values</h2>")
+    if other_part:
+        parts += ["<h2>Further indicators</h2>", *other_part]
+
+    parts.append("<h2>Comfort values (target against response)</h2>")
+    parts.append(_comfort_html(comfort))
+
+    parts += ["<details><summary>Run, settings and identification details</summary>",
+              '<div class="cols"><div><h3>Run</h3>', _kv_table(header), "</div>",
+              "<div><h3>Settings</h3>", _kv_table(_flatten(run.settings).items()) if run.settings else "<p>–</p>"]
+    if run.identification is not None:
+        parts += ["<h3>Identification</h3>", _kv_table(_flatten(run.identification[3]).items())]
+    parts.append("</div></div></details>")
+    parts.append("<details><summary>Identification: FRF, coherence, singular values</summary>")
     if frf is None:
         parts.append("<p>No FRF in the run file.</p>")
     else:
@@ -1565,6 +1575,7 @@ def _html_page(run: _Run, channels: _Spectra, dofs: _Spectra | None, err: _Error
                      f"Δf = {df:.4g} Hz.</p>")
         for key in ("frf_mag", "frf_phase", "coh_mult", "coh_matrix", "uncertainty", "sv"):
             parts.append(_figure_html(figures.get(key)))
+    parts.append("</details>")
     if run.notes:
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in run.notes)
                      + "</ul>")

@@ -333,3 +333,16 @@ def test_renders_in_headless_chromium(report: tuple[Path, list[dict]], tmp_path:
         # the page drew figures: many distinct colours, not a blank or error page
         colours = im.convert("RGB").getcolors(maxcolors=1 << 20)
         assert colours is not None and len(colours) > 200
+
+
+def test_page_leads_with_verdict_dof_table_and_figures_details_collapsed(report: tuple[Path, list[dict]]) -> None:
+    index, _ = report
+    page = index.read_text(encoding="utf-8")
+    at = {what: page.find(marker) for what, marker in (
+        ("verdict", '<span class="status'), ("dof table", "<h3>Per DOF</h3>"), ("figure", "<figure>"),
+        ("channel table", "<h3>Per channel</h3>"), ("details", "<details>"), ("settings", "<h3>Settings</h3>"),
+        ("identification", "<h3>Identification</h3>"), ("frf", 'src="frf_magnitude.png"'))}
+    assert all(v > 0 for v in at.values()), at
+    assert at["verdict"] < at["dof table"] < at["figure"] < at["channel table"] < at["details"]
+    assert at["details"] < at["settings"] < at["identification"] < at["frf"]
+    assert page.count("<details>") == 2 and "<details open" not in page    # collapsed

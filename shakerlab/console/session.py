@@ -453,6 +453,7 @@ class ConsoleSession:
         if state in ("estop", "fault", "playing"):
             raise ConsoleError(f"the rig is {state}: reset it first" if state != "playing"
                                else "the rig is playing (another client?)")
+        self._check_names(kind, args)      # a bad name is refused here, before anything is queued
         label = str(args.get("target") or args.get("run") or args.get("drive") or kind)
         job = Job(secrets.token_hex(8), kind, who, label)
         self.job = job
@@ -460,6 +461,24 @@ class ConsoleSession:
         self._job_changed(job)
         self._cmds.put(("job", job, dict(args)))
         return job
+
+    def _check_names(self, kind: str, args: dict[str, Any]) -> None:
+        from shakerlab.console.runs import BUNDLED, RunsError
+
+        if "target" in args:
+            name = args["target"]
+            if name.lower().startswith(BUNDLED):
+                from shakerlab.synth import BUNDLED_CONDITIONS
+
+                if name[len(BUNDLED):].upper() not in BUNDLED_CONDITIONS:
+                    raise RunsError(f"target {name!r}: bundled targets are "
+                                    + ", ".join(BUNDLED + c for c in BUNDLED_CONDITIONS))
+            else:
+                self.runs.resolve(name, kind="target")
+        if "run" in args:
+            self.runs.resolve(args["run"], kind="run")
+        if "drive" in args:
+            self.runs.resolve(args["drive"], kind="drive")
 
     def estop(self, who: str) -> None:
         """Emergency stop: valves stopped at once, latched until :meth:`reset`. Anyone may."""
