@@ -25,10 +25,10 @@ from selenium.webdriver.common.action_chains import ActionChains
 from selenium.webdriver.common.by import By
 from selenium.webdriver.common.keys import Keys
 from selenium.webdriver.support.ui import Select
-from support.console import ConsoleProcess, chromium, wait_for
 from test_workflow import short_target
 
 from shakerlab import io
+from shakerlab.console.browser import ConsoleProcess, chromium, wait_for
 from shakerlab.signals import Channel, TimeHistory
 
 FS = 800.0
@@ -246,6 +246,8 @@ def test_replication_from_the_page_shows_iteration_rows_as_they_complete(sim_con
     assert list(seen) == ["1", "2", "3"], seen
     assert all("running" in job for _t, job in seen.values()), seen
     assert seen["1"][0] < seen["2"][0] < seen["3"][0]
+    d.set_window_size(1400, 1500)      # the whole page: traces, convergence, PSD, the iteration table
+    time.sleep(1.0)
     d.save_screenshot(str(tmp_path / "console.png"))
     if os.environ.get("SHAKERLAB_SCREENSHOT"):
         shutil.copy(tmp_path / "console.png", os.environ["SHAKERLAB_SCREENSHOT"])

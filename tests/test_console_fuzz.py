@@ -14,9 +14,9 @@ import json
 
 import numpy as np
 import pytest
-from support.console import ConsoleProcess
 from test_workflow import short_target
 
+from shakerlab.console.browser import ConsoleProcess
 from shakerlab.console.protocol import MAX_MESSAGE_BYTES, OPERATIONS, ConsoleProtocolError, decode
 
 N_MESSAGES = 3000

@@ -21,6 +21,7 @@ BENCHMARKS: dict[str, str] = {
     "twr": "shakerlab.twr.bench:bench_twr",
     "drivers": "shakerlab.drivers.bench:bench_drivers",
     "evaluation": "shakerlab.evaluation.bench:bench_evaluation",
+    "console": "shakerlab.console.bench:bench_console",
 }
 
 

@@ -97,6 +97,7 @@ class Job:
     rows: list[dict[str, Any]] = field(default_factory=list)
     psd: dict[str, Any] | None = None
     stop: str | None = None        #: "abort" / "estop" once the operator stopped it
+    timings: dict[str, float] = field(default_factory=dict)   #: the workflow's, s
 
     def summary(self) -> dict[str, Any]:
         return {"id": self.id, "kind": self.kind, "who": self.who, "label": self.label,
@@ -104,7 +105,7 @@ class Job:
                 "started": self.started, "finished": self.finished, "folder": self.folder,
                 "converged": self.converged, "play": self.play, "ident_plays": self.ident_plays,
                 "ident_expected": self.ident_expected, "names": self.names,
-                "tolerance": self.tolerance, "iterations": len(self.rows)}
+                "tolerance": self.tolerance, "iterations": len(self.rows), "timings": self.timings}
 
 
 @dataclass
@@ -793,6 +794,7 @@ class ConsoleSession:
             outcome = replicate(session, folder / "run.h5", settings=self._settings(label, args), rep=rep)
         write_drive(RunFile(folder / "run.h5"), folder / "drive.drv")
         self._report(folder)
+        job.timings = dict(outcome.timings)
         job.converged = outcome.converged
         job.message = outcome.reason
 
@@ -835,6 +837,7 @@ class ConsoleSession:
             outcome = continue_run(session, run, resume=bool(run.iteration_indices()))
         write_drive(run, folder / "drive.drv")
         self._report(folder)
+        job.timings = dict(outcome.timings)
         job.converged = outcome.converged
         job.message = outcome.reason
 

@@ -11,7 +11,7 @@
     rows: [], names: [], tolerance: null, psd: null, pending: new Map(), nextId: 1,
     trace: { t: [], r: DOFS.map(() => []), g: DOFS.map(() => []), dirty: false, last: -1 },
     charts: { traces: [], convergence: null, psd: null },
-    stats: { received: 0, latencies: [], seqs: [] },
+    stats: { received: 0, latencies: [], lastTime: null },
   };
   window.shakerlabConsole = S;     // S.send(op, args) -> Promise of the reply (automation)
 
@@ -77,9 +77,6 @@
       if (m.ok) p.resolve(m.result); else p.reject(Object.assign(new Error(m.error.message), { type: m.error.type }));
     },
     telemetry(m) {
-      const now = Date.now() / 1000;
-      S.stats.received += 1;
-      if (S.stats.latencies.length < 20000) { S.stats.latencies.push((now - m.time) * 1000); S.stats.seqs.push(m.seq); }
       const st = $("rig-state");
       if (st.dataset.rigState !== m.state) { st.dataset.rigState = m.state; st.textContent = m.state; }
       $("alarms").textContent = (m.alarms || []).join(" · ");
@@ -90,6 +87,14 @@
       if (m.job) showJob(m.job);
       const seq = $("telemetry");
       seq.dataset.telemetrySeq = String(m.seq); seq.textContent = String(m.seq);
+      // rig -> page latency: from the moment the rig's state was read to its display here,
+      // counted for messages that carry a new reading
+      const st2 = S.stats;
+      st2.received += 1;
+      if (m.time !== st2.lastTime && st2.latencies.length < 50000) {
+        st2.latencies.push((Date.now() / 1000 - m.time) * 1000);
+        st2.lastTime = m.time;
+      }
     },
     job(m) {
       const j = m.job;
@@ -220,7 +225,7 @@
       return new uPlot({
         title: d, width: Math.max(200, box.clientWidth / 2 - 12), height: 120, legend: { show: false },
         scales: { x: { time: false } }, cursor: { show: false },
-        series: [{}, { stroke: "#aab", width: 1 }, { stroke: COLOURS[i], width: 1 }],
+        series: [{}, { stroke: "rgba(40,40,50,0.55)", width: 1.5 }, { stroke: COLOURS[i], width: 1 }],
         axes: [{ size: 24 }, { size: 46 }],
       }, [[], [], []], div);
     });
@@ -248,10 +253,10 @@
       const cut = T.t.length - keep;
       T.t.splice(0, cut); for (let d = 0; d < 6; d++) { T.r[d].splice(0, cut); T.g[d].splice(0, cut); }
     }
-    if (!T.dirty) { T.dirty = true; requestAnimationFrame(drawTraces); }
+    if (!T.dirty) { T.dirty = true; setTimeout(() => requestAnimationFrame(drawTraces), 100); }
   }
 
-  function drawTraces() {
+  function drawTraces() {          // at most 10 redraws a second: the page must not load the rig's machine
     const T = S.trace; T.dirty = false;
     S.charts.traces.forEach((u, d) => u.setData([T.t, T.g[d], T.r[d]]));
   }

@@ -1,5 +1,11 @@
-"""The operator console as the browser tests use it: a ``shakerlab console`` process and
-headless Chromium (Debian's ``chromium`` and ``chromium-driver``; nothing is downloaded)."""
+"""The console under automation: a ``shakerlab console`` process and a headless Chromium.
+
+Used by the browser tests and ``shakerlab bench --only console``. Chromium is Debian's
+``chromium`` and ``chromium-driver`` (``/usr/bin/chromium``, ``/usr/bin/chromedriver``;
+``SHAKERLAB_CHROMIUM`` / ``SHAKERLAB_CHROMEDRIVER`` name others) driven by Selenium with
+the driver's path given, so Selenium Manager downloads nothing; the flags keep the
+browser off the network (a closed network refuses its background connections).
+"""
 
 from __future__ import annotations
 
@@ -24,7 +30,7 @@ CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic
 class ConsoleProcess:
     """``shakerlab console ARGS --http 127.0.0.1:0 --json F`` until :meth:`stop` (SIGTERM)."""
 
-    def __init__(self, folder: Path, *args: str, timeout: float = 90.0) -> None:
+    def __init__(self, folder: Path, *args: str, timeout: float = 120.0) -> None:
         self.folder = folder
         info = folder / "console.json"
         info.unlink(missing_ok=True)
