@@ -66,15 +66,19 @@ def realtime_console(tmp_path_factory):
     assert console.stop() == 0, (folder / "console.log").read_text()
 
 
-@pytest.fixture(scope="module")
-def sim_console(tmp_path_factory):
+def sim_console_process(tmp_path_factory, name: str):
     """A console on the simulated rig (unpaced) with a 6 s target under its runs folder."""
-    folder = tmp_path_factory.mktemp("console-sim")
+    folder = tmp_path_factory.mktemp(name)
     (folder / "runs" / "targets").mkdir(parents=True)
     short_target(folder / "runs" / "targets" / "short.h5", seconds=6.0)
     console = ConsoleProcess(folder, "--runs", "runs")
     yield console
     assert console.stop() == 0, (folder / "console.log").read_text()
+
+
+@pytest.fixture(scope="module")
+def sim_console(tmp_path_factory):
+    yield from sim_console_process(tmp_path_factory, "console-sim")
 
 
 @pytest.fixture

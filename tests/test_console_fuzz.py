@@ -14,9 +14,8 @@ import json
 
 import numpy as np
 import pytest
-from test_workflow import short_target
+from test_console_browser import sim_console_process
 
-from shakerlab.console.browser import ConsoleProcess
 from shakerlab.console.protocol import MAX_MESSAGE_BYTES, OPERATIONS, ConsoleProtocolError, decode
 
 N_MESSAGES = 3000
@@ -107,7 +106,7 @@ def test_decode_refuses_each_malformed_message_naming_the_problem():
         ('{"op": "ping", "x": 1}', "unknown message keys"), ('{"op": "ping", "args": []}', "'args' must be"),
         ('{"op": "ping", "id": true}', "'id'"), ('{"op": "ping", "id": 9007199254740993}', "'id'"),
         ('{"op": "replicate", "args": {}}', "missing argument 'target'"),
-        ('{"op": "replicate", "args": {"target": "t", "tolerance": "0.05"}}', "finite number"),
+        ('{"op": "replicate", "args": {"target": "t", "tolerance": "0.05"}}', "must be a number"),
         ('{"op": "replicate", "args": {"target": "t", "tolerance": NaN}}', "not JSON"),
         ('{"op": "replicate", "args": {"target": "t", "band": [20, 2]}}', "0 < low < high"),
         ('{"op": "replicate", "args": {"target": "t", "max_iterations": 0}}', "below the minimum"),
@@ -128,12 +127,7 @@ def test_decode_refuses_each_malformed_message_naming_the_problem():
 
 @pytest.fixture(scope="module")
 def console(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("console-fuzz")
-    (folder / "runs" / "targets").mkdir(parents=True)
-    short_target(folder / "runs" / "targets" / "short.h5", seconds=4.0)
-    c = ConsoleProcess(folder, "--runs", "runs")
-    yield c
-    assert c.stop() == 0, (folder / "console.log").read_text()
+    yield from sim_console_process(tmp_path_factory, "console-fuzz")
 
 
 def _connect(stack: contextlib.ExitStack, url: str, name: str) -> tuple[object, dict]:
@@ -245,3 +239,30 @@ def _upload(url: str, client: str, kind: str, name: str, body: bytes) -> tuple[i
             return r.status, json.loads(r.read())
     except urllib.error.HTTPError as exc:
         return exc.code, json.loads(exc.read())
+
+
+def test_loopback_console_refuses_other_hosts_and_foreign_origins(console):
+    """DNS rebinding (a site's name pointed at 127.0.0.1) gets 403; a foreign page may not control."""
+    import http.client
+    import urllib.parse
+
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    u = urllib.parse.urlparse(console.url)
+    for host in ("evil.example", f"evil.example:{u.port}", f"10.0.0.1:{u.port}"):
+        c = http.client.HTTPConnection(u.hostname, u.port, timeout=10)
+        c.request("GET", "/", headers={"Host": host})
+        r = c.getresponse()
+        assert r.status == 403 and b"loopback" in r.read(), host
+        c.close()
+    with pytest.raises(InvalidStatus):
+        connect(f"ws://{u.hostname}:{u.port}/ws", additional_headers={"Host": "evil.example"},
+                open_timeout=10).close()
+    with connect(f"ws://{u.hostname}:{u.port}/ws", origin="http://evil.example", open_timeout=10) as ws:
+        welcome = json.loads(ws.recv(10))
+        assert welcome["origin_ok"] is False
+        for op, args in (("control", {"take": True}), ("replicate", {"target": "bundled:IX"})):
+            ws.send(json.dumps({"op": op, "id": op, "args": args}))
+            reply, _ = _reply(ws)
+            assert not reply["ok"] and "origin" in reply["error"]["message"], reply

@@ -167,6 +167,9 @@ class Hub:
             self.session._event(f"control of {h.name} lapsed (no message for {CONTROL_TTL:g} s)")
         for msg in self.session.drain():
             self.broadcast(encode(msg))
+        if not self.pages:               # nobody watches: nothing to encode
+            self.session.clear_trace()
+            return
         self.seq += 1
         t = self.session.telemetry()
         t["seq"] = self.seq
@@ -283,7 +286,7 @@ def create_app(session: ConsoleSession, *, token: str | None = None, loopback: b
             if not _same_origin(request.headers):
                 raise ControlError("upload: cross-origin request refused")
             hub.require_control(page, "upload")
-            body = await request.body()
+            body = await _body(request)
             name = await asyncio.to_thread(session.runs.save_upload, q.get("kind", ""), q.get("name", ""), body)
         except (ShakerlabError, OSError) as exc:
             return JSONResponse({"ok": False, "error": {"type": type(exc).__name__,
@@ -328,6 +331,20 @@ def create_app(session: ConsoleSession, *, token: str | None = None, loopback: b
     app = Starlette(routes=routes, lifespan=lifespan)
     app.state.hub = hub
     return Guard(app, token=token, loopback=loopback)
+
+
+async def _body(request: Any) -> bytes:
+    """The request body, refused as soon as it grows beyond :data:`~shakerlab.console.runs.MAX_UPLOAD_BYTES`."""
+    from shakerlab.console.runs import MAX_UPLOAD_BYTES, RunsError
+
+    chunks: list[bytes] = []
+    size = 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > MAX_UPLOAD_BYTES:
+            raise RunsError(f"upload larger than {MAX_UPLOAD_BYTES} bytes")
+        chunks.append(chunk)
+    return b"".join(chunks)
 
 
 async def _publisher(hub: Hub) -> None:

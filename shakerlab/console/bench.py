@@ -13,8 +13,11 @@ Measured with the real page in headless Chromium (:mod:`shakerlab.console.browse
   simulated rig) run alternately by the console, with the page attached and drawing,
   and by the workflow functions in this process without any console; the workflow's own
   timer (:attr:`shakerlab.workflow.Outcome.timings` ``total``) times both. The goal is
-  judged on the best run of each (the least disturbed by other load); the medians and the
-  machine's load average are reported beside it (the machine may be shared).
+  judged on the best run of each (the least disturbed by other load); the medians, the
+  CPU time of each (the console's: its process, which runs the replication, and the
+  browser's processes) and the machine's load average are reported beside it (the
+  machine may be shared: there any CPU the console and the page use is taken from the
+  replication's share).
 """
 
 from __future__ import annotations
@@ -61,6 +64,37 @@ def _write_inputs(runs: Path, rig: Any, play_seconds: float) -> Any:
     legs = np.column_stack([8e-3 * fade * np.sin(2 * np.pi * 0.5 * t + j * np.pi / 3) for j in range(6)])
     io.write(runs / "drives" / "sine.h5", TimeHistory(legs, fs, [Channel(c, "m") for c in rig.drive_names]))
     return target
+
+
+def _cpu_seconds(pids: list[int]) -> float:
+    """User + system CPU time of these processes, s (Linux ``/proc``; 0 for one that is gone)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / tick
+    return total
+
+
+def _descendants(pid: int) -> list[int]:
+    """``pid`` and every process below it (the browser's processes below its driver)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry.name))
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo += children.get(p, [])
+    return out
 
 
 def _send(d: Any, op: str, args: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -144,19 +178,26 @@ def bench_console(quick: bool = False) -> dict[str, Any]:
                                                               n_realisations=2, steps=1))
             with_console: list[float] = []
             without: list[float] = []
+            cpu_with: list[float] = []
+            cpu_without: list[float] = []
 
             def plain(k: int) -> float:
                 backend = open_backend("sim", rig, supervised=True, seed=0)
                 session = Session(rig=rig, backend=backend, target=target, options=options)
                 rep = validate(session)
+                c0 = time.process_time()
                 with backend:
                     outcome = replicate(session, folder / f"plain-{k}.h5", rep=rep)
+                cpu_without.append(time.process_time() - c0)
                 return float(outcome.timings["total"])
 
             def console() -> float:
+                pids = [con.pid, *_descendants(browser.service.process.pid)]
+                c0 = _cpu_seconds(pids)
                 job = _send(browser, "replicate", REPLICATE_ARGS)["result"]["job"]
                 wait_for(lambda: _job(browser).get("id") == job and _job(browser).get("state") not in
                          ("queued", "running"), 600, "the console's replication", interval=0.2)
+                cpu_with.append(_cpu_seconds(pids) - c0)
                 j = _job(browser)
                 if j["state"] != "done":
                     raise RuntimeError(f"the console's replication ended {j['state']}: {j.get('message')}")
@@ -188,7 +229,11 @@ def bench_console(quick: bool = False) -> dict[str, Any]:
     out["replication without / with the console, median (longer by)"] = {
         "value": f"{med_without:.2f} / {med_with:.2f} ({100.0 * (med_with / med_without - 1.0):+.1f} %)",
         "unit": "s"}
+    cw, co = float(np.median(cpu_with[1:])), float(np.median(cpu_without[1:]))
+    out["replication CPU time without / with the console (its process and the browser's), median"] = {
+        "value": f"{co:.2f} / {cw:.2f} ({100.0 * (cw / co - 1.0):+.1f} %)", "unit": "s"}
     out["load average before / after"] = {"value": f"{load_before} / {_loadavg()}"}
-    out["_runs_s"] = {"with_console": with_console, "without": without}
+    out["_runs_s"] = {"with_console": with_console, "without": without, "cpu_with_console": cpu_with[1:],
+                      "cpu_without": cpu_without[1:]}
     out["_cpu_count"] = os.cpu_count()
     return out

@@ -46,6 +46,9 @@ class ConsoleProcess:
         data = json.loads(info.read_text())
         self.url: str = data["url"]
         self.pid: int = data["pid"]
+        if self.pid != self.proc.pid:
+            self.stop()
+            raise RuntimeError(f"--json gave pid {self.pid}, the process is {self.proc.pid}")
 
     def stop(self) -> int | None:
         if self.proc.poll() is None:

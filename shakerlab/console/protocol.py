@@ -77,14 +77,14 @@ class Arg:
             if not isinstance(value, bool):
                 raise ConsoleProtocolError(f"{where} must be true or false, got {_kind(value)}")
             return value
-        if self.kind == "int":
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ConsoleProtocolError(f"{where} must be an integer, got {_kind(value)}")
-            return self._bounds(where, value)
-        if self.kind == "float":
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ConsoleProtocolError(f"{where} must be a finite number, got {_kind(value)}")
-            return self._bounds(where, float(value))
+        if self.kind in ("int", "float"):
+            # the rig server's number checks (type, finiteness, bounds), in the console's error
+            from shakerlab.drivers.protocol import Field, ProtocolError
+
+            try:
+                return Field(self.kind, minimum=self.minimum, maximum=self.maximum).check(op, name, value)
+            except ProtocolError as exc:
+                raise ConsoleProtocolError(str(exc)) from None
         if self.kind == "name":
             if not isinstance(value, str) or not value:
                 raise ConsoleProtocolError(f"{where} must be a non-empty string, got {_kind(value)}")
@@ -101,13 +101,6 @@ class Arg:
                 raise ConsoleProtocolError(f"{where} = [{lo:g}, {hi:g}]: need 0 < low < high <= 400 Hz")
             return [lo, hi]
         raise AssertionError(self.kind)  # pragma: no cover - the table is fixed
-
-    def _bounds(self, where: str, v: float) -> Any:
-        if self.minimum is not None and v < self.minimum:
-            raise ConsoleProtocolError(f"{where} = {v!r} is below the minimum {self.minimum:g}")
-        if self.maximum is not None and v > self.maximum:
-            raise ConsoleProtocolError(f"{where} = {v!r} is above the maximum {self.maximum:g}")
-        return v
 
 
 @dataclass(frozen=True)
@@ -212,10 +205,13 @@ def reply(mid: Any, *, result: Mapping[str, Any] | None = None, error: BaseExcep
 
 
 def encode(message: Mapping[str, Any]) -> str:
-    """JSON text of a console message (NaN and inf as null)."""
-    from shakerlab.drivers.protocol import json_safe
+    """JSON text of a console message (NaN and inf as null, numpy numbers as numbers)."""
+    try:   # the telemetry's common case: plain finite values, encoded without a copy
+        return json.dumps(message, separators=(",", ":"), allow_nan=False)
+    except (ValueError, TypeError):
+        from shakerlab.drivers.protocol import json_safe
 
-    return json.dumps(json_safe(message), separators=(",", ":"), allow_nan=False, default=str)
+        return json.dumps(json_safe(message), separators=(",", ":"), allow_nan=False, default=str)
 
 
 def _reject_constant(name: str) -> Any:

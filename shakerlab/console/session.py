@@ -62,6 +62,9 @@ FloatArray = np.ndarray[Any, np.dtype[np.float64]]
 JOB_KINDS = ("replicate", "identify", "iterate", "play")
 #: s of rig time the live trace buffer holds
 TRACE_SECONDS = 10.0
+#: live trace samples one telemetry message carries at most (the latest): a rig faster than
+#: real time (the unpaced simulation) is shown in excerpts, and the page stays cheap to draw
+MAX_TRACE_PER_MESSAGE = 100
 #: s, longest an e-stop or abort request waits for the rig thread to take it
 STOP_WAIT = 30.0
 
@@ -561,9 +564,7 @@ class ConsoleSession:
         msg: dict[str, Any] = {"type": "telemetry", "time": snap["time"], "state": snap["state"],
                                "legs": snap["legs"], "alarms": snap["alarms"], "health": snap["health"],
                                "job": job.summary() if job is not None else None}
-        with self._trace_lock:
-            items = list(self._trace)
-            self._trace.clear()
+        items = self.clear_trace()[-MAX_TRACE_PER_MESSAGE:]
         if items:
             idx = np.array([i for i, _, _ in items])
             dofs = np.array([d for _, d, _ in items])
@@ -572,6 +573,13 @@ class ConsoleSession:
                             "target": self._reference_at(idx), "time": items[-1][2]}
         return msg
 
+    def clear_trace(self) -> list[tuple[int, FloatArray, float]]:
+        """The live trace samples since the last call (and forget them)."""
+        with self._trace_lock:
+            items = list(self._trace)
+            self._trace.clear()
+        return items
+
     def _reference_at(self, idx: FloatArray) -> list[list[float | None]] | None:
         ref = self._reference
         if ref is None:
@@ -579,9 +587,9 @@ class ConsoleSession:
         start, target = ref
         k = np.asarray(idx, dtype=int) - start
         ok = (k >= 0) & (k < target.shape[0])
-        out = np.full((len(k), 6), np.nan)
-        out[ok] = target[k[ok]]
-        return [[None if not np.isfinite(v) else round(float(v), 5) for v in col] for col in out.T]
+        out = np.full((6, len(k)), None, dtype=object)
+        out[:, ok] = np.round(target[k[ok]], 5).T
+        return list(out.tolist())
 
     def drain(self) -> list[dict[str, Any]]:
         """Messages for every page since the last call (job changes, iteration rows, events)."""

@@ -51,7 +51,11 @@
   }
 
   S.send = send;
-  setInterval(() => { if (S.ws && S.ws.readyState === WebSocket.OPEN) send("ping").catch(() => {}); }, 1000);
+  setInterval(() => {
+    if (S.ws && S.ws.readyState === WebSocket.OPEN && Date.now() - (S.lastPing || 0) > 900) {
+      S.lastPing = Date.now(); send("ping").catch(() => {});
+    }
+  }, 1000);
 
   // ------------------------------------------------------------------ messages
   const HANDLERS = {
@@ -91,6 +95,8 @@
       // counted for messages that carry a new reading
       const st2 = S.stats;
       st2.received += 1;
+      // a page in a background tab has its timers slowed down, not its messages: renew control here too
+      if (Date.now() - (S.lastPing || 0) > 1000) { S.lastPing = Date.now(); send("ping").catch(() => {}); }
       if (m.time !== st2.lastTime && st2.latencies.length < 50000) {
         st2.latencies.push((Date.now() / 1000 - m.time) * 1000);
         st2.lastTime = m.time;
@@ -143,6 +149,9 @@
   }
 
   function showHealth(h) {
+    const now = Date.now();
+    if (now - (S.healthShown || 0) < 500) return;      // twice a second is enough for counters
+    S.healthShown = now;
     const body = document.querySelector("#health tbody");
     const rows = Object.entries(h || {}).map(([k, v]) => {
       const text = typeof v === "number" ? (Number.isInteger(v) ? String(v) : v.toPrecision(5)) : String(v);
@@ -217,6 +226,7 @@
 
   // ------------------------------------------------------------------ charts
   function width(el) { return Math.max(200, el.clientWidth - 4); }
+  const expTicks = (u, vals) => vals.map((v) => (v === null ? "" : v.toExponential(0)));
 
   function buildCharts() {
     const box = $("traces"); box.innerHTML = "";
@@ -253,11 +263,12 @@
       const cut = T.t.length - keep;
       T.t.splice(0, cut); for (let d = 0; d < 6; d++) { T.r[d].splice(0, cut); T.g[d].splice(0, cut); }
     }
-    if (!T.dirty) { T.dirty = true; setTimeout(() => requestAnimationFrame(drawTraces), 100); }
+    if (!T.dirty) { T.dirty = true; setTimeout(() => requestAnimationFrame(drawTraces), 200); }
   }
 
-  function drawTraces() {          // at most 10 redraws a second: the page must not load the rig's machine
+  function drawTraces() {          // at most 5 redraws a second: the page must not load the rig's machine
     const T = S.trace; T.dirty = false;
+    if (document.hidden) return;
     S.charts.traces.forEach((u, d) => u.setData([T.t, T.g[d], T.r[d]]));
   }
 
@@ -272,7 +283,8 @@
     if (S.tolerance) { series.push({ label: "tolerance", stroke: "#000", dash: [6, 4], width: 1 }); data.push(xs.map(() => S.tolerance)); }
     S.charts.convergence = new uPlot({
       width: width(div.parentElement), height: 200, scales: { x: { time: false }, y: { distr: 3 } },
-      series, axes: [{ label: "iteration" }, { size: 50 }],
+      legend: { live: false }, series,
+      axes: [{ label: "iteration", incrs: [1, 2, 5, 10] }, { size: 50 }],
     }, data, div);
   }
 
@@ -284,8 +296,10 @@
     const d = Math.max(0, DOFS.indexOf($("psd-dof").value));
     S.charts.psd = new uPlot({
       width: width(div.parentElement), height: 200, scales: { x: { time: false }, y: { distr: 3 } },
-      series: [{ label: "Hz" }, { label: "target", stroke: "#99a", width: 1 }, { label: "response", stroke: COLOURS[d], width: 1 }],
-      axes: [{ label: "Hz" }, { size: 60 }],
+      legend: { live: false },
+      series: [{ label: "Hz" }, { label: `target ${DOFS[d]}`, stroke: "#99a", width: 1.5 },
+        { label: `iteration ${S.rows.length} response`, stroke: COLOURS[d], width: 1 }],
+      axes: [{ label: "Hz" }, { size: 60, values: expTicks }],
     }, [p.f, p.target[d], p.response[d]], div);
   }
 
