@@ -5,6 +5,12 @@ The page is read through the testability convention only (``data-rig-state``,
 ``data-leg``, ``data-telemetry-seq``, ``data-action``, ``data-iteration``). The numbers
 checked come from outside the console: the setpoints of the drives played (a 5 mm hold,
 home), the run file the replication wrote.
+
+Two console processes serve the module (starting one costs seconds of imports): one paced
+to the wall clock, bound beyond loopback with a token (the live legs, abort and e-stop
+tests open it with the token), and one unpaced for the replication; one browser serves
+every test, a second joins for the e-stop. The replication runs once, first, and its
+report is checked last, so that the report thread's work overlaps the paced plays.
 """
 
 from __future__ import annotations
@@ -12,8 +18,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
-import sys
 import time
 import urllib.error
 import urllib.request
@@ -40,9 +44,10 @@ def _drive(path: Path, legs_m: np.ndarray) -> None:
 
 
 def _hold_drive(path: Path) -> None:
-    """Every leg: a raised-cosine ramp to +5 mm over 1 s, 3 s at +5 mm, a ramp home over 1 s."""
-    ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(int(FS)) / FS)
-    x = np.concatenate([ramp, np.ones(int(3 * FS)), ramp[::-1], np.zeros(10)]) * HOLD_MM * 1e-3
+    """Every leg: a raised-cosine ramp to +5 mm over 0.5 s, 1.5 s at +5 mm, a ramp home over 0.5 s."""
+    k = int(FS / 2)
+    ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(k) / k)
+    x = np.concatenate([ramp, np.ones(int(1.5 * FS)), ramp[::-1], np.zeros(10)]) * HOLD_MM * 1e-3
     _drive(path, np.tile(x[:, None], 6))
 
 
@@ -54,34 +59,61 @@ def _sine_drive(path: Path, seconds: float = 40.0) -> None:
     _drive(path, x)
 
 
-@pytest.fixture(scope="module")
-def realtime_console(tmp_path_factory):
-    """A console on the simulated rig paced to the wall clock, with two drives to play."""
-    folder = tmp_path_factory.mktemp("console-rt")
-    (folder / "runs" / "drives").mkdir(parents=True)
-    _hold_drive(folder / "runs" / "drives" / "hold.h5")
-    _sine_drive(folder / "runs" / "drives" / "sine.h5")
-    console = ConsoleProcess(folder, "--runs", "runs", "--realtime")
-    yield console
-    assert console.stop() == 0, (folder / "console.log").read_text()
+TOKEN = "t0k3n-" + "x" * 26
+
+
+def _sim_folder(tmp_path_factory, name: str):
+    """A runs folder with a 6 s target."""
+    folder = tmp_path_factory.mktemp(name)
+    (folder / "runs" / "targets").mkdir(parents=True)
+    short_target(folder / "runs" / "targets" / "short.h5", seconds=6.0)
+    return folder
 
 
 def sim_console_process(tmp_path_factory, name: str):
     """A console on the simulated rig (unpaced) with a 6 s target under its runs folder."""
-    folder = tmp_path_factory.mktemp(name)
-    (folder / "runs" / "targets").mkdir(parents=True)
-    short_target(folder / "runs" / "targets" / "short.h5", seconds=6.0)
+    folder = _sim_folder(tmp_path_factory, name)
     console = ConsoleProcess(folder, "--runs", "runs")
     yield console
     assert console.stop() == 0, (folder / "console.log").read_text()
 
 
 @pytest.fixture(scope="module")
-def sim_console(tmp_path_factory):
-    yield from sim_console_process(tmp_path_factory, "console-sim")
+def consoles(tmp_path_factory):
+    """Two consoles on the simulated rig, started together: unpaced with a 6 s target; and
+    paced to the wall clock with two drives to play, bound beyond loopback (0.0.0.0) with a
+    token (its ``url`` is then its loopback address)."""
+    sim = _sim_folder(tmp_path_factory, "console-sim")
+    rt = tmp_path_factory.mktemp("console-rt")
+    (rt / "runs" / "drives").mkdir(parents=True)
+    _hold_drive(rt / "runs" / "drives" / "hold.h5")
+    _sine_drive(rt / "runs" / "drives" / "sine.h5")
+    (rt / "token").write_text(TOKEN + "\n")
+    started = [ConsoleProcess(sim, "--runs", "runs", wait=False),
+               ConsoleProcess(rt, "--runs", "runs", "--realtime", "--token-file", str(rt / "token"),
+                              "--http", "0.0.0.0:0", wait=False)]
+    try:
+        sim_console, realtime_console = (c.wait_ready() for c in started)
+        assert realtime_console.url.startswith("http://0.0.0.0:")
+        realtime_console.url = realtime_console.url.replace("0.0.0.0", "127.0.0.1")
+        yield sim_console, realtime_console
+    finally:
+        codes = [(c.stop(), c.folder) for c in started]
+    for code, folder in codes:
+        assert code == 0, (folder / "console.log").read_text()
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
+def sim_console(consoles):
+    return consoles[0]
+
+
+@pytest.fixture(scope="module")
+def realtime_console(consoles):
+    return consoles[1]
+
+
+@pytest.fixture(scope="module")
 def browser():
     d = chromium()
     yield d
@@ -101,11 +133,10 @@ def state(d) -> str:
 
 
 def legs_mm(d) -> list[float]:
-    out = []
-    for k in range(1, 7):
-        text = d.find_element(By.CSS_SELECTOR, f'[data-leg="{k}"]').text
-        out.append(float(text) if text not in ("", "–") else float("nan"))
-    return out
+    """The six leg readouts, mm, read at one instant (one script, not six round trips)."""
+    texts = d.execute_script("return [1, 2, 3, 4, 5, 6].map("
+                             "k => document.querySelector(`[data-leg=\"${k}\"]`).textContent.trim());")
+    return [float(t) if t not in ("", "–") else float("nan") for t in texts]
 
 
 def seq(d) -> int:
@@ -116,8 +147,8 @@ def job_text(d) -> str:
     return d.find_element(By.ID, "job").text
 
 
-def open_page(d, url: str, name: str) -> None:
-    d.get(f"{url}?name={name}")
+def open_page(d, url: str, name: str, token: str | None = None) -> None:
+    d.get(f"{url}?name={name}" + (f"&token={token}" if token else ""))
     wait_for(lambda: seq(d) > 0, 15, "the first telemetry update")
 
 
@@ -149,19 +180,83 @@ def send(d, op: str, args: dict | None = None) -> dict:
 
 
 # --------------------------------------------------------------------------- tests
+@pytest.fixture(scope="module")
+def replication(sim_console, browser, tmp_path_factory):
+    """A replication started from the page (a 6 s target, 2-20 Hz, a short identification,
+    3 iterations): the iteration rows as the page showed them, when and during which job
+    state, and the run folder. The page's screenshot is saved (``SHAKERLAB_SCREENSHOT=F``
+    copies it to F: the README's picture)."""
+    d = browser
+    open_page(d, sim_console.url, "operator")
+    take_control(d)
+    wait_for(lambda: "targets/short.h5" in [o.text for o in Select(d.find_element(By.ID, "target")).options],
+             5, "the target in the list")
+    Select(d.find_element(By.ID, "target")).select_by_visible_text("targets/short.h5")
+    d.find_element(By.CSS_SELECTOR, "#options summary").click()
+    for field, value in (("max-iterations", "3"), ("band-lo", "2"), ("band-hi", "20"),
+                         ("realisations", "2"), ("steps", "1")):
+        e = d.find_element(By.ID, field)
+        e.clear()
+        e.send_keys(value)
+    Select(d.find_element(By.ID, "period")).select_by_visible_text("1024")
+    d.find_element(By.CSS_SELECTOR, '[data-action="replicate"]').click()
+    seen: dict[str, tuple[float, str]] = {}
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 180:
+        job = job_text(d)
+        for row in d.find_elements(By.CSS_SELECTOR, "[data-iteration]"):
+            seen.setdefault(row.get_attribute("data-iteration"), (time.monotonic() - t0, job))
+        if job.startswith("replicate") and ("done" in job or "failed" in job):
+            break
+        time.sleep(0.05)
+    shown = {k: [c.text for c in d.find_elements(By.CSS_SELECTOR, f'[data-iteration="{k}"] td')] for k in seen}
+    d.set_window_size(1400, 1500)      # the whole page: traces, convergence, PSD, the iteration table
+    time.sleep(1.0)
+    shot = tmp_path_factory.mktemp("screenshot") / "console.png"
+    d.save_screenshot(str(shot))
+    d.set_window_size(1400, 1000)
+    if os.environ.get("SHAKERLAB_SCREENSHOT"):
+        shutil.copy(shot, os.environ["SHAKERLAB_SCREENSHOT"])
+    release_control(d)
+    runs = [p for p in (sim_console.folder / "runs").iterdir() if (p / "run.h5").is_file()]
+    return {"job": job_text(d), "seen": seen, "cells": shown, "runs": runs}
+
+
+def test_replication_from_the_page_shows_iteration_rows_as_they_complete(replication):
+    import h5py
+
+    assert "done" in replication["job"], replication["job"]
+    seen = replication["seen"]
+    # the rows came one by one while the replication ran, not all at the end
+    assert list(seen) == ["1", "2", "3"], seen
+    assert all("running" in job for _t, job in seen.values()), seen
+    assert seen["1"][0] < seen["2"][0] < seen["3"][0]
+    # each row holds the true RMS error ratios the run file stored for that iteration
+    assert len(replication["runs"]) == 1
+    with h5py.File(replication["runs"][0] / "run.h5", "r") as fh:
+        for k in ("1", "2", "3"):
+            ind = json.loads(fh["iterations"][f"{int(k):04d}"].attrs["indicators"])["indicators"]
+            stored = ind["rms_ratio (sqrt(sum e^2/sum t^2))"]
+            shown = [float(c) for c in replication["cells"][k][1:1 + len(stored)]]
+            assert shown == pytest.approx([stored[n] for n in ind["channels"]], abs=6e-5), (k, shown, stored)
+
+
 def test_page_shows_the_live_legs_of_the_rig(realtime_console, browser):
     d = browser
-    open_page(d, realtime_console.url, "operator")
+    open_page(d, realtime_console.url, "operator", TOKEN)
     first = seq(d)
     wait_for(lambda: seq(d) >= first + 5, 5, "telemetry updates")
     assert state(d) == "disarmed"
     assert np.all(np.abs(legs_mm(d)) < 0.05), legs_mm(d)          # at home, mid-stroke
     take_control(d)
     play(d, "drives/hold.h5")
-    # the drive holds every leg at +5 mm for 3 s: the page shows the legs there, live
-    wait_for(lambda: min(legs_mm(d)) > HOLD_MM - 0.2, 10, "the legs at the 5 mm hold")
-    held = np.array(legs_mm(d))
-    assert state(d) == "playing"
+    # the drive holds every leg at +5 mm for 1.5 s: the page shows the legs there, live
+    def holding():
+        legs, now = np.array(legs_mm(d)), state(d)
+        return (legs, now) if legs.min() > HOLD_MM - 0.2 else None
+
+    held, now = wait_for(holding, 10, "the legs at the 5 mm hold")
+    assert now == "playing"
     assert np.all(np.abs(held - HOLD_MM) < 0.2), held
     wait_for(lambda: state(d) == "disarmed", 15, "the play's end")
     assert np.all(np.abs(legs_mm(d)) < 0.1), legs_mm(d)
@@ -171,7 +266,7 @@ def test_page_shows_the_live_legs_of_the_rig(realtime_console, browser):
 
 def test_abort_from_the_page_brings_the_rig_to_rest(realtime_console, browser):
     d = browser
-    open_page(d, realtime_console.url, "operator")
+    open_page(d, realtime_console.url, "operator", TOKEN)
     take_control(d)
     play(d, "drives/sine.h5")
     wait_for(lambda: max(np.abs(legs_mm(d))) > 3.0, 10, "the legs moving")
@@ -190,8 +285,8 @@ def test_abort_from_the_page_brings_the_rig_to_rest(realtime_console, browser):
 
 def test_estop_from_a_second_view_only_browser_latches(realtime_console, browser, second_browser):
     a, b = browser, second_browser
-    open_page(a, realtime_console.url, "operator")
-    open_page(b, realtime_console.url, "visitor")
+    open_page(a, realtime_console.url, "operator", TOKEN)
+    open_page(b, realtime_console.url, "visitor", TOKEN)
     take_control(a)
     wait_for(lambda: "operator" in b.find_element(By.ID, "control-text").text, 5, "b seeing who controls")
     # b is view-only: its control buttons are disabled and the console refuses its control messages
@@ -219,100 +314,51 @@ def test_estop_from_a_second_view_only_browser_latches(realtime_console, browser
     release_control(a)
 
 
-def test_replication_from_the_page_shows_iteration_rows_as_they_complete(sim_console, browser, tmp_path):
-    import h5py
+def test_non_loopback_bind_without_a_token_is_refused(tmp_path, capsys):
+    from shakerlab.cli import main
 
-    d = browser
-    open_page(d, sim_console.url, "operator")
-    take_control(d)
-    wait_for(lambda: "targets/short.h5" in [o.text for o in Select(d.find_element(By.ID, "target")).options],
-             5, "the target in the list")
-    Select(d.find_element(By.ID, "target")).select_by_visible_text("targets/short.h5")
-    d.find_element(By.CSS_SELECTOR, "#options summary").click()
-    for field, value in (("max-iterations", "3"), ("band-lo", "2"), ("band-hi", "20"),
-                         ("realisations", "2"), ("steps", "1")):
-        e = d.find_element(By.ID, field)
-        e.clear()
-        e.send_keys(value)
-    Select(d.find_element(By.ID, "period")).select_by_visible_text("1024")
-    d.find_element(By.CSS_SELECTOR, '[data-action="replicate"]').click()
-    seen: dict[str, tuple[float, str]] = {}
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 180:
-        job = job_text(d)
-        for row in d.find_elements(By.CSS_SELECTOR, "[data-iteration]"):
-            seen.setdefault(row.get_attribute("data-iteration"), (time.monotonic() - t0, job))
-        if job.startswith("replicate") and ("done" in job or "failed" in job):
-            break
-        time.sleep(0.05)
-    assert "done" in job_text(d), job_text(d)
-    # the rows came one by one while the replication ran, not all at the end
-    assert list(seen) == ["1", "2", "3"], seen
-    assert all("running" in job for _t, job in seen.values()), seen
-    assert seen["1"][0] < seen["2"][0] < seen["3"][0]
-    d.set_window_size(1400, 1500)      # the whole page: traces, convergence, PSD, the iteration table
-    time.sleep(1.0)
-    d.save_screenshot(str(tmp_path / "console.png"))
-    if os.environ.get("SHAKERLAB_SCREENSHOT"):
-        shutil.copy(tmp_path / "console.png", os.environ["SHAKERLAB_SCREENSHOT"])
-    # each row holds the true RMS error ratios the run file stored for that iteration
-    runs = [p for p in (sim_console.folder / "runs").iterdir() if (p / "run.h5").is_file()]
-    assert len(runs) == 1
-    with h5py.File(runs[0] / "run.h5", "r") as fh:
-        for k in ("1", "2", "3"):
-            ind = json.loads(fh["iterations"][f"{int(k):04d}"].attrs["indicators"])["indicators"]
-            stored = ind["rms_ratio (sqrt(sum e^2/sum t^2))"]
-            cells = [c.text for c in d.find_elements(By.CSS_SELECTOR, f'[data-iteration="{k}"] td')]
-            shown = [float(c) for c in cells[1:1 + len(stored)]]
-            assert shown == pytest.approx([stored[n] for n in ind["channels"]], abs=6e-5), (k, shown, stored)
-    # the finished run is listed and its report served (written after the job, in the background)
-    link = wait_for(lambda: d.find_elements(By.CSS_SELECTOR, f'[data-run="{runs[0].name}"] a'), 240, "the report")
-    html = urllib.request.urlopen(link[0].get_attribute("href"), timeout=10).read().decode()
-    assert "Replication report" in html and "not converged" in html
-    release_control(d)
-
-
-def test_non_loopback_bind_without_a_token_is_refused(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "shakerlab", "console", "--http", "0.0.0.0:0",
-                           "--json", str(tmp_path / "c.json"), "--runs", str(tmp_path / "runs")],
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2, proc
-    assert "refusing to serve the console on 0.0.0.0" in proc.stderr and "--token-file" in proc.stderr
+    assert main(["console", "--http", "0.0.0.0:0", "--json", str(tmp_path / "c.json"),
+                 "--runs", str(tmp_path / "runs")]) == 2
+    err = capsys.readouterr().err
+    assert "refusing to serve the console on 0.0.0.0" in err and "--token-file" in err, err
     assert not (tmp_path / "c.json").exists() and not (tmp_path / "runs").exists()
 
 
-def test_with_a_token_every_page_and_websocket_needs_it(tmp_path, browser):
+def test_beyond_loopback_every_page_and_websocket_needs_the_token(realtime_console, browser):
     from websockets.exceptions import InvalidStatus
     from websockets.sync.client import connect
 
-    token = "t0k3n-" + "x" * 26
-    (tmp_path / "token").write_text(token + "\n")
-    console = ConsoleProcess(tmp_path, "--runs", "runs", "--token-file", str(tmp_path / "token"),
-                             "--http", "0.0.0.0:0")
-    try:
-        assert console.url.startswith("http://0.0.0.0:")
-        url = console.url.replace("0.0.0.0", "127.0.0.1")
-        for path in ("", "static/console.js", "runs/x/report/index.html"):
-            with pytest.raises(urllib.error.HTTPError) as err:
-                urllib.request.urlopen(url + path, timeout=10)
-            assert err.value.code == 401, path
+    url = realtime_console.url
+    for path in ("", "static/console.js", "runs/x/report/index.html"):
         with pytest.raises(urllib.error.HTTPError) as err:
-            urllib.request.urlopen(f"{url}?token=wrong{token}", timeout=10)
-        assert err.value.code == 401
-        ws_url = url.replace("http://", "ws://") + "ws"
-        with pytest.raises(InvalidStatus):
-            connect(ws_url, open_timeout=10).close()
-        with connect(f"{ws_url}?token={token}", open_timeout=10) as ws:
-            assert json.loads(ws.recv())["type"] == "welcome"
-        # a page of another site may watch (it has the token) but not take control
-        with connect(f"{ws_url}?token={token}", origin="http://evil.example", open_timeout=10) as ws:
-            ws.send(json.dumps({"op": "control", "id": 1, "args": {"take": True}}))
-            reply = next(m for m in map(json.loads, iter(ws.recv, None)) if m["type"] == "reply")
-            assert not reply["ok"] and "origin" in reply["error"]["message"]
-        # the browser: the address with the token sets a cookie; the page then works without it
-        browser.get(f"{url}?token={token}")
-        wait_for(lambda: seq(browser) > 0, 15, "telemetry with the token cookie")
-        assert browser.current_url == url
-        assert state(browser) == "disarmed"
-    finally:
-        assert console.stop() == 0
+            urllib.request.urlopen(url + path, timeout=10)
+        assert err.value.code == 401, path
+    with pytest.raises(urllib.error.HTTPError) as err:
+        urllib.request.urlopen(f"{url}?token=wrong{TOKEN}", timeout=10)
+    assert err.value.code == 401
+    ws_url = url.replace("http://", "ws://") + "ws"
+    with pytest.raises(InvalidStatus):
+        connect(ws_url, open_timeout=10).close()
+    with connect(f"{ws_url}?token={TOKEN}", open_timeout=10) as ws:
+        assert json.loads(ws.recv())["type"] == "welcome"
+    # a page of another site may watch (it has the token) but not take control
+    with connect(f"{ws_url}?token={TOKEN}", origin="http://evil.example", open_timeout=10) as ws:
+        ws.send(json.dumps({"op": "control", "id": 1, "args": {"take": True}}))
+        reply = next(m for m in map(json.loads, iter(ws.recv, None)) if m["type"] == "reply")
+        assert not reply["ok"] and "origin" in reply["error"]["message"]
+    # the browser: the address with the token sets a cookie; the page then works without it
+    browser.delete_all_cookies()
+    browser.get(f"{url}?token={TOKEN}&name=watcher")
+    wait_for(lambda: seq(browser) > 0, 15, "telemetry with the token cookie")
+    assert browser.current_url == f"{url}?name=watcher"
+    assert state(browser) == "disarmed"
+
+
+def test_finished_runs_are_listed_and_their_reports_served(sim_console, replication, browser):
+    """The replication's run in the page's list; its report, written in the background, served."""
+    d = browser
+    open_page(d, sim_console.url, "watcher")
+    name = replication["runs"][0].name
+    link = wait_for(lambda: d.find_elements(By.CSS_SELECTOR, f'[data-run="{name}"] a'), 240, "the report")
+    html = urllib.request.urlopen(link[0].get_attribute("href"), timeout=10).read().decode()
+    assert "Replication report" in html and "not converged" in html

@@ -71,21 +71,19 @@ def test_console_on_a_rig_server_shows_its_legs_and_estops_it(tmp_path):
 
 
 def test_console_on_the_can_backend_shows_bus_and_daq_health(tmp_path):
-    """Virtual CiA 408 valves and the serial DAQ: the page's health is the bus's and the DAQ's."""
-    from websockets.sync.client import connect
-
+    """Virtual CiA 408 valves and the serial DAQ (the options ``shakerlab console --backend can
+    --virtual`` gives): the telemetry's health is the bus's and the DAQ's."""
     from shakerlab import rig as rigmod
+    from shakerlab.cli import build_parser
+    from shakerlab.cli._common import backend_config
+    from shakerlab.console.session import ConsoleSession
 
-    hardware = rigmod.load().hardware
-    console = ConsoleProcess(tmp_path, "--runs", "runs", "--backend", "can", "--virtual")
-    try:
-        with connect(console.url.replace("http://", "ws://") + "ws", origin=console.url.rstrip("/")) as ws:
-            welcome = json.loads(ws.recv(10))
-            assert welcome["rig"]["backend"] == "can"
-            health = _next(ws, lambda m: m["type"] == "telemetry")["health"]
-    finally:
-        assert console.stop() == 0, (tmp_path / "console.log").read_text()
-    assert health["bus.bitrate"] == hardware.can_bitrate == 1_000_000    # the rig file's bit rate
+    args = build_parser().parse_args(["console", "--backend", "can", "--virtual"])
+    rig = rigmod.load()
+    with ConsoleSession(rig, backend="can", config=backend_config(args), runs=tmp_path / "runs") as session:
+        wait_for(lambda: session.telemetry()["state"] == "disarmed", 30, "the valves disarmed")
+        health = session.telemetry()["health"]
+    assert health["bus.bitrate"] == rig.hardware.can_bitrate == 1_000_000    # the rig file's bit rate
     assert health["bus.interface"] == "virtual"
     assert health["daq.lost_samples"] == 0 and health["daq.corrupt_frames"] == 0
     assert 0.0 < health["design_bus_load"] < 0.7

@@ -431,9 +431,11 @@ class Guard:
                 await _deny(kind, send, 401, "this console needs its token (open the address with ?token=...)")
                 return
             if kind == "http" and given is not None and scope.get("path") == "/":
-                # the token from the address goes into a cookie; the address loses it
+                # the token from the address goes into a cookie; the address loses it (and keeps the rest)
+                rest = urllib.parse.urlencode({k: v for k, v in query.items() if k != "token"}, doseq=True)
+                location = ("/?" + rest if rest else "/").encode("latin-1")
                 await send({"type": "http.response.start", "status": 303, "headers": [
-                    (b"location", b"/"), (b"cache-control", b"no-store"),
+                    (b"location", location), (b"cache-control", b"no-store"),
                     (b"set-cookie", f"{COOKIE}={self.token}; Path=/; HttpOnly; SameSite=Strict".encode())]})
                 await send({"type": "http.response.body", "body": b""})
                 return

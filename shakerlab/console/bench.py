@@ -12,7 +12,8 @@ Measured with the real page in headless Chromium (:mod:`shakerlab.console.browse
   bundled target IX, 2-20 Hz, a short identification, 3 iterations, the supervised
   simulated rig) run alternately by the console, with the page attached and drawing,
   and by the workflow functions in this process without any console; the workflow's own
-  timer (:attr:`shakerlab.workflow.Outcome.timings` ``total``) times both. The goal is
+  timer (:attr:`shakerlab.workflow.Outcome.timings` ``total``) times both; the report the
+  console writes after its job is waited for before the next run. The goal is
   judged on the best run of each (the least disturbed by other load); the medians, the
   CPU time of each (the console's: its process, which runs the replication, and the
   browser's processes) and the machine's load average are reported beside it (the
@@ -201,6 +202,10 @@ def bench_console(quick: bool = False) -> dict[str, Any]:
                 j = _job(browser)
                 if j["state"] != "done":
                     raise RuntimeError(f"the console's replication ended {j['state']}: {j.get('message')}")
+                # the job's report is written in the background after it: let it finish, so that
+                # it does not take its CPU from the next replication (of either kind)
+                wait_for(lambda: (runs / str(j["folder"]) / "report" / "index.html").is_file(), 600,
+                         "the console's report", interval=0.2)
                 return float(j["timings"]["total"])
 
             try:

@@ -28,27 +28,40 @@ CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic
 
 
 class ConsoleProcess:
-    """``shakerlab console ARGS --http 127.0.0.1:0 --json F`` until :meth:`stop` (SIGTERM)."""
+    """``shakerlab console ARGS --http 127.0.0.1:0 --json F`` until :meth:`stop` (SIGTERM).
 
-    def __init__(self, folder: Path, *args: str, timeout: float = 120.0) -> None:
+    With ``wait=False`` the process is started and :meth:`wait_ready` waits for it (several
+    consoles then load their modules at once).
+    """
+
+    def __init__(self, folder: Path, *args: str, timeout: float = 120.0, wait: bool = True) -> None:
         self.folder = folder
-        info = folder / "console.json"
-        info.unlink(missing_ok=True)
+        self._info = folder / "console.json"
+        self._info.unlink(missing_ok=True)
         self.log = open(folder / "console.log", "w")  # noqa: SIM115 - closed in stop()
-        cmd = [sys.executable, "-m", "shakerlab", "console", "--http", "127.0.0.1:0", "--json", str(info), *args]
+        cmd = [sys.executable, "-m", "shakerlab", "console", "--http", "127.0.0.1:0", "--json", str(self._info),
+               *args]
         self.proc = subprocess.Popen(cmd, cwd=folder, stdout=self.log, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + timeout
-        while not info.exists():
-            if self.proc.poll() is not None or time.monotonic() > deadline:
+        self._deadline = time.monotonic() + timeout
+        self.url = ""
+        self.pid = 0
+        if wait:
+            self.wait_ready()
+
+    def wait_ready(self) -> ConsoleProcess:
+        """Wait until the console listens; ``url`` and ``pid`` are then its ``--json``."""
+        while not self._info.exists():
+            if self.proc.poll() is not None or time.monotonic() > self._deadline:
                 self.stop()
-                raise RuntimeError(f"console did not start: {(folder / 'console.log').read_text()}")
+                raise RuntimeError(f"console did not start: {(self.folder / 'console.log').read_text()}")
             time.sleep(0.1)
-        data = json.loads(info.read_text())
-        self.url: str = data["url"]
-        self.pid: int = data["pid"]
+        data = json.loads(self._info.read_text())
+        self.url = data["url"]
+        self.pid = data["pid"]
         if self.pid != self.proc.pid:
             self.stop()
             raise RuntimeError(f"--json gave pid {self.pid}, the process is {self.proc.pid}")
+        return self
 
     def stop(self) -> int | None:
         if self.proc.poll() is None:
