@@ -70,14 +70,6 @@ def _sim_folder(tmp_path_factory, name: str):
     return folder
 
 
-def sim_console_process(tmp_path_factory, name: str):
-    """A console on the simulated rig (unpaced) with a 6 s target under its runs folder."""
-    folder = _sim_folder(tmp_path_factory, name)
-    console = ConsoleProcess(folder, "--runs", "runs")
-    yield console
-    assert console.stop() == 0, (folder / "console.log").read_text()
-
-
 @pytest.fixture(scope="module")
 def consoles(tmp_path_factory):
     """Two consoles on the simulated rig, started together: unpaced with a 6 s target; and

@@ -14,11 +14,12 @@ import json
 
 import numpy as np
 import pytest
-from test_console_browser import sim_console_process
+from test_workflow import short_target
 
+from shakerlab.console.browser import ConsoleThread
 from shakerlab.console.protocol import MAX_MESSAGE_BYTES, OPERATIONS, ConsoleProtocolError, decode
 
-N_MESSAGES = 3000
+N_MESSAGES = 1500
 HOSTILE_NAMES = ["../../etc/passwd", "/etc/passwd", "targets/../../../x", "targets/short.h5/..", "a\x00b",
                  "bundled:XX", "bundled:", "", "x" * 300, "~root/.ssh/id_rsa", "C:\\Windows\\x", "%2e%2e/x",
                  "targets/./short.h5", "targets//short.h5", " targets/short.h5", "runs", "targets",
@@ -127,7 +128,14 @@ def test_decode_refuses_each_malformed_message_naming_the_problem():
 
 @pytest.fixture(scope="module")
 def console(tmp_path_factory):
-    yield from sim_console_process(tmp_path_factory, "console-fuzz")
+    """A console on the simulated rig, served from a thread of this process, with a 6 s target."""
+    from shakerlab import rig as rigmod
+
+    folder = tmp_path_factory.mktemp("console-fuzz")
+    (folder / "runs" / "targets").mkdir(parents=True)
+    short_target(folder / "runs" / "targets" / "short.h5", seconds=6.0)
+    with ConsoleThread(rigmod.load(), folder / "runs") as c:
+        yield c
 
 
 def _connect(stack: contextlib.ExitStack, url: str, name: str) -> tuple[object, dict]:

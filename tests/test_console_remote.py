@@ -1,19 +1,20 @@
 """``shakerlab console --backend remote``: the console as a client of a rig server, which keeps
-owning and supervising the rig (its telemetry, its lease, its e-stop)."""
+owning and supervising the rig (its telemetry, its lease, its e-stop); and the console on the
+virtual CAN rig, whose health it shows. Console and rig server are served from threads of the
+test process (the same classes as ``shakerlab console`` and ``shakerlab serve``), talking over
+loopback TCP."""
 
 from __future__ import annotations
 
 import contextlib
 import json
-import subprocess
-import sys
 import time
 
 import numpy as np
 from shakerlab.drivers.remote import RigClient
 from test_console_browser import HOLD_MM, _hold_drive
 
-from shakerlab.console.browser import ConsoleProcess, wait_for
+from shakerlab.console.browser import ConsoleThread
 
 
 def _next(ws, predicate, timeout: float = 20.0) -> dict:
@@ -25,24 +26,39 @@ def _next(ws, predicate, timeout: float = 20.0) -> dict:
     raise AssertionError("timed out waiting for a console message")
 
 
+def _console(folder, *options: str) -> ConsoleThread:
+    """A console with these ``shakerlab console`` backend options, served from a thread here."""
+    from shakerlab import rig as rigmod
+    from shakerlab.cli import build_parser
+    from shakerlab.cli._common import backend_config
+
+    args = build_parser().parse_args(["console", *options])
+    return ConsoleThread(rigmod.load(args.rig), folder / "runs", backend=args.backend, config=backend_config(args))
+
+
 def test_console_on_a_rig_server_shows_its_legs_and_estops_it(tmp_path):
+    from shakerlab.drivers import open_backend
+    from shakerlab.drivers.server import RigServer, supervised
     from websockets.sync.client import connect
+
+    from shakerlab import rig as rigmod
 
     (tmp_path / "runs" / "drives").mkdir(parents=True)
     _hold_drive(tmp_path / "runs" / "drives" / "hold.h5")
-    server = subprocess.Popen([sys.executable, "-m", "shakerlab", "serve", "--bind", "tcp://127.0.0.1:0",
-                               "--realtime", "--json", str(tmp_path / "server.json")], cwd=tmp_path,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    # the rig server (as ``shakerlab serve --realtime``) owns the simulated rig, in its own threads
+    server = RigServer(supervised(open_backend("sim", rigmod.load(), seed=0)), bind="tcp://127.0.0.1:*",
+                       realtime=True).start()
     try:
-        wait_for(lambda: (tmp_path / "server.json").exists() or server.poll() is not None, 60, "the rig server")
-        endpoint = json.loads((tmp_path / "server.json").read_text())["endpoint"]
-        console = ConsoleProcess(tmp_path, "--runs", "runs", "--backend", "remote", "--connect", endpoint)
+        endpoint = server.endpoint
+        console = _console(tmp_path, "--backend", "remote", "--connect", endpoint)
         try:
             url = console.url
             ws_url = url.replace("http://", "ws://") + "ws"
+            # the pages' messages are buffered without limit: a page that stops reading would
+            # otherwise not read the console's close frame either (the client's flow control)
             with contextlib.ExitStack() as stack, RigClient(endpoint) as probe:
-                a = stack.enter_context(connect(ws_url + "?name=operator", origin=url.rstrip("/")))
-                b = stack.enter_context(connect(ws_url + "?name=visitor", origin=url.rstrip("/")))
+                a = stack.enter_context(connect(ws_url + "?name=operator", origin=url.rstrip("/"), max_queue=None))
+                b = stack.enter_context(connect(ws_url + "?name=visitor", origin=url.rstrip("/"), max_queue=None))
                 assert json.loads(a.recv(10))["rig"]["backend"] == "remote"
                 m = _next(a, lambda m: m["type"] == "telemetry")
                 assert m["state"] == "disarmed" and max(abs(v) for v in m["legs"]) < 1e-4
@@ -64,26 +80,24 @@ def test_console_on_a_rig_server_shows_its_legs_and_estops_it(tmp_path):
                 assert _next(a, lambda m: m["type"] == "reply" and m["id"] == 4)["ok"]
                 assert probe.call("status")["state"] == "disarmed"
         finally:
-            assert console.stop() == 0, (tmp_path / "console.log").read_text()
+            console.stop()
     finally:
-        server.terminate()
-        server.wait(30)
+        server.stop()
 
 
 def test_console_on_the_can_backend_shows_bus_and_daq_health(tmp_path):
-    """Virtual CiA 408 valves and the serial DAQ (the options ``shakerlab console --backend can
-    --virtual`` gives): the telemetry's health is the bus's and the DAQ's."""
-    from shakerlab import rig as rigmod
-    from shakerlab.cli import build_parser
-    from shakerlab.cli._common import backend_config
-    from shakerlab.console.session import ConsoleSession
+    """Virtual CiA 408 valves and the serial DAQ: the page's health is the bus's and the DAQ's."""
+    from websockets.sync.client import connect
 
-    args = build_parser().parse_args(["console", "--backend", "can", "--virtual"])
-    rig = rigmod.load()
-    with ConsoleSession(rig, backend="can", config=backend_config(args), runs=tmp_path / "runs") as session:
-        wait_for(lambda: session.telemetry()["state"] == "disarmed", 30, "the valves disarmed")
-        health = session.telemetry()["health"]
-    assert health["bus.bitrate"] == rig.hardware.can_bitrate == 1_000_000    # the rig file's bit rate
+    from shakerlab import rig as rigmod
+
+    hardware = rigmod.load().hardware
+    with _console(tmp_path, "--backend", "can", "--virtual") as console, \
+            connect(console.url.replace("http://", "ws://") + "ws", origin=console.url.rstrip("/")) as ws:
+        welcome = json.loads(ws.recv(10))
+        assert welcome["rig"]["backend"] == "can"
+        health = _next(ws, lambda m: m["type"] == "telemetry")["health"]
+    assert health["bus.bitrate"] == hardware.can_bitrate == 1_000_000    # the rig file's bit rate
     assert health["bus.interface"] == "virtual"
     assert health["daq.lost_samples"] == 0 and health["daq.corrupt_frames"] == 0
     assert 0.0 < health["design_bus_load"] < 0.7

@@ -305,7 +305,10 @@ def create_app(session: ConsoleSession, *, token: str | None = None, loopback: b
         hub.pages[pid] = page
         welcome = {"type": "welcome", "client": pid, "name": page.name, "origin_ok": origin_ok,
                    "control": hub.control_info(), **await asyncio.to_thread(session.state_for_new_page)}
-        page.put(encode(welcome))
+        # the welcome goes first: broadcasts queued while it was assembled follow it
+        early = [page.queue.get_nowait() for _ in range(page.queue.qsize())]
+        for text in (encode(welcome), *early):
+            page.put(text)
         sender = asyncio.create_task(_sender(websocket, page))
         try:
             while True:

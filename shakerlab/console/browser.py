@@ -1,6 +1,7 @@
 """The console under automation: a ``shakerlab console`` process and a headless Chromium.
 
-Used by the browser tests and ``shakerlab bench --only console``. Chromium is Debian's
+Used by the browser tests and ``shakerlab bench --only console``; :class:`ConsoleThread`
+serves a console from a thread of the calling process. Chromium is Debian's
 ``chromium`` and ``chromium-driver`` (``/usr/bin/chromium``, ``/usr/bin/chromedriver``;
 ``SHAKERLAB_CHROMIUM`` / ``SHAKERLAB_CHROMEDRIVER`` name others) driven by Selenium with
 the driver's path given, so Selenium Manager downloads nothing; the flags keep the
@@ -73,6 +74,57 @@ class ConsoleProcess:
                 self.proc.wait(10)
         self.log.close()
         return self.proc.returncode
+
+
+class ConsoleThread:
+    """A console served from a thread of this process (the same :class:`~shakerlab.console.app.ConsoleServer`
+    as ``shakerlab console``), for tests that need no process of its own; a context manager.
+
+    Args:
+        rig: the rig definition.
+        runs: the runs folder.
+        backend, config: the backend and its options (:class:`~shakerlab.console.session.ConsoleSession`).
+    """
+
+    def __init__(self, rig: Any, runs: Path, *, backend: str = "sim", config: dict[str, Any] | None = None,
+                 timeout: float = 60.0) -> None:
+        import threading
+
+        from shakerlab.console.app import ConsoleServer
+        from shakerlab.console.session import ConsoleSession
+
+        self.folder = Path(runs).parent
+        self.session = ConsoleSession(rig, backend=backend, config=config, runs=runs)
+        self.server = ConsoleServer(self.session, http="127.0.0.1:0")
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._main, name="shakerlab-console-test", daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + timeout
+        while not self.server.ready.wait(0.1):
+            if not self._thread.is_alive() or time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError(f"console did not start: {self.error!r}")
+        self.url: str = self.server.url
+
+    def _main(self) -> None:
+        try:
+            self.server.serve()
+        except BaseException as exc:  # noqa: BLE001 - kept for the caller
+            self.error = exc
+
+    def stop(self) -> None:
+        self.server.request_stop()
+        self._thread.join(30)
+        if self._thread.is_alive():
+            raise RuntimeError("the console thread did not stop")
+        if self.error is not None:
+            raise self.error
+
+    def __enter__(self) -> ConsoleThread:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
 
 
 def chromium(width: int = 1400, height: int = 1000) -> Any:
