@@ -83,14 +83,15 @@
     telemetry(m) {
       const st = $("rig-state");
       if (st.dataset.rigState !== m.state) { st.dataset.rigState = m.state; st.textContent = m.state; }
-      $("alarms").textContent = (m.alarms || []).join(" · ");
+      setText($("alarms"), (m.alarms || []).join(" · "));
       showLegs(m.legs);
       showHealth(m.health);
       if (m.trace) addTrace(m.trace);
       S.control = m.control; updateControl();
       if (m.job) showJob(m.job);
       const seq = $("telemetry");
-      seq.dataset.telemetrySeq = String(m.seq); seq.textContent = String(m.seq);
+      seq.dataset.telemetrySeq = String(m.seq);
+      if (Date.now() - (S.seqShown || 0) >= 500) { S.seqShown = Date.now(); seq.textContent = String(m.seq); }
       // rig -> page latency: from the moment the rig's state was read to its display here,
       // counted for messages that carry a new reading
       const st2 = S.stats;
@@ -139,7 +140,9 @@
       const bar = val.previousElementSibling, fill = bar.querySelector(".fill");
       if (v === null || v === undefined) { val.textContent = "–"; fill.style.width = "0"; continue; }
       const mm = v * 1000;
-      val.textContent = (mm >= 0 ? "+" : "") + mm.toFixed(2);
+      const text = (mm >= 0 ? "+" : "") + mm.toFixed(2);
+      if (val.textContent === text) continue;       // unchanged: no layout, no repaint (a rig at rest)
+      val.textContent = text;
       val.dataset.valueMm = mm.toFixed(4);
       const frac = Math.min(1, Math.abs(v) / half) * 50;
       fill.style.width = frac + "%";
@@ -161,11 +164,15 @@
     if (body.dataset.html !== html) { body.innerHTML = html; body.dataset.html = html; }
   }
 
+  // a DOM write only when the value changes: 25 telemetry updates a second otherwise repaint the page each time
+  function setText(el, text) { if (el.textContent !== text) el.textContent = text; }
+  function setWidth(el, width) { if (el.style.width !== width) el.style.width = width; }
+
   function updateControl() {
     const c = S.control || {};
     const mine = c.held && c.holder === S.client;
-    $("control-text").textContent = mine ? "you control the rig" : (c.held ? `view-only (${c.name} controls)` : "view-only");
-    $("control-btn").textContent = mine ? "Release control" : "Take control";
+    setText($("control-text"), mine ? "you control the rig" : (c.held ? `view-only (${c.name} controls)` : "view-only"));
+    setText($("control-btn"), mine ? "Release control" : "Take control");
     $("control-btn").disabled = !S.client || (c.held && !mine);
     for (const b of document.querySelectorAll("[data-control]")) b.disabled = !mine;
     $("estop").disabled = false;
@@ -173,12 +180,12 @@
 
   function showJob(j) {
     S.job = j;
-    $("job").textContent = `${j.kind} ${j.label}: ${j.state}${j.stage ? " · " + j.stage : ""}`;
+    setText($("job"), `${j.kind} ${j.label}: ${j.state}${j.stage ? " · " + j.stage : ""}`);
     const p = j.play;
-    $("play-bar").style.width = p && p.total ? (100 * p.done / p.total).toFixed(1) + "%" : (j.state === "done" ? "100%" : "0");
-    $("play-text").textContent = p ? `${p.label}: ${p.done} / ${p.total} samples` : "";
-    $("ident-text").textContent = j.ident_plays ? `identification: play ${j.ident_plays}` + (j.ident_expected ? ` of ${j.ident_expected}` : "") : "";
-    $("message").textContent = j.message || "";
+    setWidth($("play-bar"), p && p.total ? (100 * p.done / p.total).toFixed(1) + "%" : (j.state === "done" ? "100%" : "0px"));
+    setText($("play-text"), p ? `${p.label}: ${p.done} / ${p.total} samples` : "");
+    setText($("ident-text"), j.ident_plays ? `identification: play ${j.ident_plays}` + (j.ident_expected ? ` of ${j.ident_expected}` : "") : "");
+    setText($("message"), j.message || "");
   }
 
   function addEvent(e) {
@@ -263,10 +270,13 @@
       const cut = T.t.length - keep;
       T.t.splice(0, cut); for (let d = 0; d < 6; d++) { T.r[d].splice(0, cut); T.g[d].splice(0, cut); }
     }
-    if (!T.dirty) { T.dirty = true; setTimeout(() => requestAnimationFrame(drawTraces), 200); }
+    // at most 5 redraws a second (the page must not load the rig's machine); once a second for
+    // a simulation faster than real time, whose traces come in excerpts anyway
+    const wait = S.rig.realtime || S.rig.backend !== "sim" ? 200 : 1000;
+    if (!T.dirty) { T.dirty = true; setTimeout(() => requestAnimationFrame(drawTraces), wait); }
   }
 
-  function drawTraces() {          // at most 5 redraws a second: the page must not load the rig's machine
+  function drawTraces() {
     const T = S.trace; T.dirty = false;
     if (document.hidden) return;
     S.charts.traces.forEach((u, d) => u.setData([T.t, T.g[d], T.r[d]]));
