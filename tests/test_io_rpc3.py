@@ -17,7 +17,7 @@ from shakerlab.errors import SignalFileError
 from shakerlab.io.rpc3 import read_header
 from shakerlab.signals import Channel, TimeHistory
 
-FIXTURES = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "rpc3"
+FIXTURES = Path(__file__).resolve().parent / "fixtures" / "rpc3"
 TEST1 = FIXTURES / "ncode-test1.rsp"
 BELGIAN = FIXTURES / "ncode-belgian-road-20kph.rsp"
 

@@ -12,7 +12,7 @@ from shakerlab import io
 from shakerlab.cli import main
 from shakerlab.io.rpc3 import read_header
 
-FIXTURES = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "rpc3"
+FIXTURES = Path(__file__).resolve().parent / "fixtures" / "rpc3"
 TEST1 = FIXTURES / "ncode-test1.rsp"
 
 
