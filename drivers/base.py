@@ -27,9 +27,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
-from shakerlab.drivers.errors import DriveRejectedError, RigInterfaceError, RigStateError
 
-from shakerlab.drivecheck import drive_setpoints, envelope_report
+from shakerlab.drivecheck import check_envelope, drive_setpoints
+from shakerlab.drivers.errors import DriveRejectedError, RigInterfaceError, RigStateError
 from shakerlab.errors import ShakerlabError
 
 if TYPE_CHECKING:
@@ -85,6 +85,8 @@ class RigInterface(ABC):
 
     #: registry name of the backend (set by subclasses)
     name: str = "abstract"
+    #: factor (0, 1] on the velocity and acceleration limits of :meth:`check_envelope`
+    envelope_margin: float = 1.0
 
     def __init__(self, rig: Rig) -> None:
         self.rig = rig
@@ -127,9 +129,11 @@ class RigInterface(ABC):
         for sp in blocks:
             yield self._exchange(sp)
 
-    #: s after which the rig acts by itself (valves to HOLD, home) when the host stops
-    #: sending; None when rig time does not run without the host (in-process simulation)
-    watchdog_timeout: float | None = None
+    @property
+    def watchdog_timeout(self) -> float | None:
+        """s after which the rig acts by itself (valves to HOLD, home) when the host stops
+        sending; None when rig time does not run without the host (in-process simulation)."""
+        return None
 
     def _start_stream(self) -> None:
         """Called once before the first block of every stream or play (default: nothing)."""
@@ -229,13 +233,13 @@ class RigInterface(ABC):
         return setpoints
 
     def check_envelope(self, setpoints: FloatArray, what: str = "drive") -> None:
-        """Refuse ``(n, 6)`` setpoints that leave stroke, velocity or acceleration limits."""
+        """Refuse ``(n, 6)`` setpoints that leave stroke, velocity or acceleration limits
+        (:func:`shakerlab.drivecheck.check_envelope`, velocity and acceleration limits
+        scaled by :attr:`envelope_margin`)."""
         try:
-            report = envelope_report(self.rig, np.asarray(setpoints, dtype=float))
+            check_envelope(self.rig, setpoints, what=what, margin=self.envelope_margin)
         except ShakerlabError as exc:
-            raise DriveRejectedError(f"{what}: {exc}") from None
-        if not report.ok:
-            raise DriveRejectedError(f"{what} leaves the rig envelope: " + "; ".join(report.violations()))
+            raise DriveRejectedError(str(exc)) from None
 
     def stream(self, blocks: Iterable[FloatArray]) -> Iterator[FloatArray]:
         """Play ``(n_i, 6)`` setpoint blocks in sequence and yield each ``(n_i, n_response)`` response.

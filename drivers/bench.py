@@ -79,7 +79,8 @@ def bench_drivers(*, quick: bool = False) -> dict[str, Any]:
     """Paced 800 Hz streams through virtual CAN (10 min; 20 s with ``quick``) and virtual serial."""
     from shakerlab.drivers import cia408 as c4
     from shakerlab.drivers import open_backend
-
+    from shakerlab.drivers.canbus import CanRig
+    from shakerlab.drivers.supervisor import SupervisedRig
     from shakerlab.rig import load
 
     rig = load()
@@ -92,6 +93,7 @@ def bench_drivers(*, quick: bool = False) -> dict[str, Any]:
         r.arm()
         s = _stream(r, rig, can_seconds)
         h = r.status().health
+        assert isinstance(r, SupervisedRig) and isinstance(r.inner, CanRig)  # open_backend's "can"
         bus = r.inner.bus_load()
         jit = h.get("jitter", {})
         stream = h.get("stream", {})

@@ -53,6 +53,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.drivers import cia408 as c4
 from shakerlab.drivers.base import RigInterface, RigState
 from shakerlab.drivers.daq import Clock, DaqClient

@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.drivers.errors import RigFaultError, RigInterfaceError, RigTimeoutError
 
 SYNC = b"\xa5\x5a"

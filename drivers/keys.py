@@ -19,8 +19,9 @@ from pathlib import Path
 
 import zmq
 import zmq.auth
-from shakerlab.drivers.protocol import ServerConfigError
 from zmq.utils import z85
+
+from shakerlab.drivers.protocol import ServerConfigError
 
 PUBLIC_SUFFIX = ".key"
 SECRET_SUFFIX = ".key_secret"

@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.drivers.errors import (
     DriveRejectedError,
     EmergencyStopError,
@@ -84,6 +85,9 @@ TOKEN_HEX_DIGITS = 32
 
 class ProtocolError(RigInterfaceError, ValueError):
     """A message does not follow the protocol (malformed, oversized, unknown op, bad argument)."""
+
+    #: the id of the request that failed to parse, when it could be read (else None)
+    request_id: int | str | None = None
 
 
 class ProtocolVersionError(ProtocolError):

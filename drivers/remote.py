@@ -30,6 +30,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import zmq
+from zmq.utils.monitor import recv_monitor_message
+
 from shakerlab.drivers.base import RigInterface, RigState, RigStatus
 from shakerlab.drivers.errors import RigFaultError, RigInterfaceError, RigTimeoutError
 from shakerlab.drivers.protocol import (
@@ -46,7 +48,6 @@ from shakerlab.drivers.protocol import (
     decode_telemetry,
     encode_request,
 )
-from zmq.utils.monitor import recv_monitor_message
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.drivers.base import RigInterface
 from shakerlab.drivers.daq import NO_INDEX, Clock, DaqClient, Event, Status
 from shakerlab.drivers.errors import (

@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 import zmq
+
 from shakerlab.drivers.base import RigInterface, RigState
 from shakerlab.drivers.errors import RigInterfaceError, RigStateError, RigTimeoutError
 from shakerlab.drivers.protocol import (
@@ -58,7 +59,7 @@ from shakerlab.drivers.protocol import (
     encode_telemetry,
     json_safe,
 )
-
+from shakerlab.drivers.supervisor import SupervisedRig, supervise
 from shakerlab.errors import ShakerlabError
 
 log = logging.getLogger("shakerlab.server")
@@ -182,14 +183,11 @@ class _Stopped(Exception):
 def response_channels(backend: RigInterface) -> list[dict[str, str]]:
     """Name, unit and description of each response column of ``backend``.
 
-    Asked of the innermost backend: a wrapper (the supervisor) passes its backend's
-    responses through unchanged, extra payload sensors included.
+    A wrapper (the supervisor) answers with its backend's channels, extra payload
+    sensors included.
     """
-    inner = backend
-    while isinstance(getattr(inner, "inner", None), RigInterface):
-        inner = inner.inner
     return [{"name": str(c.name), "unit": str(c.unit), "description": str(c.description)}
-            for c in inner.response_channels()]
+            for c in backend.response_channels()]
 
 
 def _error_dict(exc: BaseException) -> dict[str, str]:
@@ -821,11 +819,10 @@ class RigServer:
     def _warm_up(self) -> None:
         """Run the supervisor's rig model once at rest, so that compiling its kernels (a
         first call can take seconds) happens now and not in the middle of a client's play."""
-        predict = getattr(self.backend, "predict_legs", None)
-        if predict is None or not getattr(self.backend, "predict", False):
+        if not self.backend.predict:
             return
         try:
-            predict(np.zeros((2, 6)))
+            self.backend.predict_legs(np.zeros((2, 6)))
         except Exception as exc:
             log.warning("warming up the supervisor's rig model failed: %s", exc)
 
@@ -971,33 +968,17 @@ class RigServer:
                 self._urgent_wake.wait(delay)
 
     def _play(self, envelope: list[bytes], rid: Any, rec: _Play, up: _Upload) -> None:
-        """Validate, fade and predict as the supervisor's ``play`` does, then stream block-wise.
-
-        The supervisor's whole-drive steps (header, lead-in/out, prediction on the twin)
-        are applied here through its public methods, because the server streams the
-        result itself to keep control between blocks; the response kept is the drive's
-        samples only, as :meth:`SupervisedRig.play <shakerlab.drivers.supervisor.SupervisedRig.play>`
-        returns it.
-        """
+        """Check and fade the drive as the supervisor's ``play`` does
+        (:meth:`SupervisedRig.prepare <shakerlab.drivers.supervisor.SupervisedRig.prepare>`),
+        then stream it block-wise, so that the rig thread keeps control between blocks;
+        the response kept is the drive's samples only, as ``play`` returns it."""
         from shakerlab.signals import Channel, TimeHistory
 
-        sup = self.backend
         rec.state = "validating"
         try:
             drive = TimeHistory(up.data, up.sample_rate,
                                 [Channel(n, u) for n, u in zip(up.channels, up.units, strict=True)])
-            if hasattr(sup, "check_header"):
-                sup.check_header(drive)
-            setpoints = sup.validate_drive(drive)
-            if sup.state is not RigState.ARMED:
-                raise RigStateError(f"cannot play: rig is {sup.state.value} (must be armed)")
-            full, n_in, n_out = setpoints, 0, 0
-            if hasattr(sup, "with_fades"):
-                full, n_in, n_out = sup.with_fades(setpoints)
-                if n_in or n_out or getattr(sup, "fade", "none") == "taper":
-                    sup.check_envelope(full, what="drive with its fades")
-                if getattr(sup, "predict", False):
-                    sup.check_prediction(full)
+            full, n_in, n_out = self.backend.prepare(drive)
         except Exception as exc:
             rec.state, rec.error, rec.finished = "rejected", _error_dict(exc), time.time()
             self._last, self._active = rec, None
@@ -1094,10 +1075,8 @@ class RigServer:
 
 
 # --------------------------------------------------------------------------- helpers
-def supervised(backend: RigInterface) -> RigInterface:
+def supervised(backend: RigInterface) -> SupervisedRig:
     """``backend`` behind the safety supervisor (returned as is when it already is behind one)."""
-    from shakerlab.drivers.supervisor import supervise
-
     return supervise(backend)
 
 
@@ -1123,7 +1102,6 @@ def bench_server(*, quick: bool = True) -> dict[str, Any]:
     """
     from shakerlab.drivers import open_backend
     from shakerlab.drivers.remote import RemoteBackend, RigClient, TelemetrySubscriber
-
     from shakerlab.rig import load
     from shakerlab.signals import Channel, TimeHistory
 

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.drivers.ramps import ramp_home
 
 FloatArray = NDArray[np.float64]

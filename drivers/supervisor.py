@@ -50,11 +50,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from shakerlab.drivecheck import drive_setpoints
 from shakerlab.drivers.base import RigInterface, RigState
 from shakerlab.drivers.errors import DriveRejectedError, RigInterfaceError
 from shakerlab.drivers.ramps import ramp_from_home, ramp_home, taper_window
-
-from shakerlab.kinematics import check_extensions
+from shakerlab.errors import ShakerlabError
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
@@ -181,19 +182,6 @@ class SupervisedRig(RigInterface):
         return h
 
     # ============================================================ checks
-    def check_envelope(self, setpoints: FloatArray, what: str = "drive") -> None:
-        if setpoints.ndim != 2 or setpoints.shape[1] != 6:
-            raise DriveRejectedError(f"{what} setpoints must have shape (n, 6), got {setpoints.shape}")
-        if not np.all(np.isfinite(setpoints)):
-            k = int(np.argwhere(~np.isfinite(setpoints))[0][0])
-            raise DriveRejectedError(f"{what} contains NaN or inf (first at sample {k})")
-        env = self.rig.envelope
-        m = self.envelope_margin
-        report = check_extensions(setpoints, self.rig.sample_rate, half_stroke=env.half_stroke,
-                                  max_velocity=m * np.asarray(env.max_velocity), max_acceleration=m * env.max_acceleration)
-        if not report.ok:
-            raise DriveRejectedError(f"{what} leaves the rig envelope: " + "; ".join(report.violations()))
-
     def check_header(self, drive: TimeHistory) -> None:
         """Refuse a drive whose header names another rig or rig file (:func:`check_drive_header`)."""
         check_drive_header(self.rig, drive)
@@ -275,13 +263,18 @@ class SupervisedRig(RigInterface):
         return sim
 
     # ============================================================ playing
-    def play(self, drive: TimeHistory, *, block_size: int | None = None,
-             progress: Callable[[int, int], None] | None = None) -> TimeHistory:
-        """Validate, fade, predict, then play ``drive`` on the backend; the response covers the drive only."""
-        from shakerlab.drivecheck import drive_setpoints
-        from shakerlab.errors import ShakerlabError
-        from shakerlab.signals import TimeHistory
+    def prepare(self, drive: TimeHistory) -> tuple[FloatArray, int, int]:
+        """The checks and fades of :meth:`play`, before anything moves.
 
+        Refuses a drive whose header names another rig, that does not fit the rig
+        (channels, rate, units), leaves the envelope (as given, with its fades, and from
+        rest at home when it is not faded in) or, with ``predict``, whose predicted legs
+        leave their limits; requires the rig armed.
+
+        Returns:
+            ``(setpoints, n_lead_in, n_lead_out)``: the ``(n, 6)`` sequence as it will be
+            streamed (lead-in, drive, lead-out), m.
+        """
         self.check_header(drive)
         try:
             setpoints = drive_setpoints(self.rig, drive)
@@ -292,12 +285,23 @@ class SupervisedRig(RigInterface):
         full, n_in, n_out = self.with_fades(setpoints)
         if n_in or n_out or self.fade == "taper":
             self.check_envelope(full, what="drive with its fades")
+        if n_in == 0:
+            self.check_envelope(np.vstack([np.zeros((1, 6)), full]), what="drive (from rest at home)")
         if self.predict:
             self.check_prediction(full)
+        return full, n_in, n_out
+
+    def play(self, drive: TimeHistory, *, block_size: int | None = None,
+             progress: Callable[[int, int], None] | None = None) -> TimeHistory:
+        """Check and fade ``drive`` (:meth:`prepare`), then play it on the backend; the
+        response covers the drive only."""
+        from shakerlab.signals import TimeHistory
+
+        full, n_in, _ = self.prepare(drive)
         full_drive = TimeHistory(full, drive.sample_rate, list(drive.channels), metadata=drive.metadata)
         kwargs: dict[str, Any] = {"block_size": block_size}
         if progress is not None and "progress" in inspect.signature(self.inner.play).parameters:
-            total = setpoints.shape[0]
+            total = drive.n_samples
 
             def relay(done: int, _n: int) -> None:
                 progress(min(max(done - n_in, 0), total), total)
@@ -310,7 +314,7 @@ class SupervisedRig(RigInterface):
             self._fail("play interrupted")
             raise
         self._state = RigState.ARMED
-        n = setpoints.shape[0]
+        n = drive.n_samples
         data = response.data[n_in:n_in + n]
         return TimeHistory(data, response.sample_rate, list(response.channels), metadata=response.metadata)
 
@@ -397,7 +401,7 @@ def _backend_payload(inner: RigInterface) -> str | None:
 Supervisor = SupervisedRig
 
 
-def supervise(backend: RigInterface, **options: Any) -> RigInterface:
+def supervise(backend: RigInterface, **options: Any) -> SupervisedRig:
     """``backend`` behind a :class:`SupervisedRig` (returned as is when it already is one)."""
     if isinstance(backend, SupervisedRig):
         return backend

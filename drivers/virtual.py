@@ -49,6 +49,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.drivers import cia408 as c4
 from shakerlab.drivers import daq as dq
 from shakerlab.drivers.ramps import ramp_home

@@ -50,8 +50,12 @@ def drive_setpoints(rig: Rig, drive: TimeHistory) -> NDArray[np.float64]:
     return np.column_stack([drive.column(n) for n in names]).astype(float)
 
 
-def envelope_report(rig: Rig, setpoints: NDArray[np.float64]) -> WorkspaceReport:
-    """Stroke, velocity and acceleration excess of ``(n, 6)`` setpoints (m from mid-stroke)."""
+def envelope_report(rig: Rig, setpoints: NDArray[np.float64], *, margin: float = 1.0) -> WorkspaceReport:
+    """Stroke, velocity and acceleration excess of ``(n, 6)`` setpoints (m from mid-stroke).
+
+    ``margin`` (0, 1] scales the velocity and acceleration limits (the supervisor's
+    ``envelope_margin``); the stroke limit is the rig file's.
+    """
     if setpoints.ndim != 2 or setpoints.shape[1] != 6:
         raise EnvelopeError(f"setpoints must have shape (n, 6), got {setpoints.shape}")
     if not np.all(np.isfinite(setpoints)):
@@ -59,7 +63,24 @@ def envelope_report(rig: Rig, setpoints: NDArray[np.float64]) -> WorkspaceReport
         raise EnvelopeError(f"setpoints contain NaN or inf (first at sample {k})")
     env = rig.envelope
     return check_extensions(setpoints, rig.sample_rate, half_stroke=env.half_stroke,
-                            max_velocity=env.max_velocity, max_acceleration=env.max_acceleration)
+                            max_velocity=margin * np.asarray(env.max_velocity),
+                            max_acceleration=margin * env.max_acceleration)
+
+
+def check_envelope(rig: Rig, setpoints: NDArray[np.float64], *, what: str = "drive",
+                   margin: float = 1.0) -> None:
+    """Refuse ``(n, 6)`` setpoints that leave the envelope, in one message naming ``what``.
+
+    Raises:
+        EnvelopeError: ``"<what> leaves the rig envelope: leg 3 stroke limit exceeded by ..."``
+            (each violated limit: which leg, when, by how much), or ``"<what>: ..."`` for a
+            wrong shape, NaN or inf.
+    """
+    try:
+        report = envelope_report(rig, np.asarray(setpoints, dtype=float), margin=margin)
+    except EnvelopeError as exc:
+        raise EnvelopeError(f"{what}: {exc}") from None
+    report.raise_if_violated(what)
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ response -> indicators -> run file and report.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -21,13 +21,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shakerlab.compare import indicator_rows
+from shakerlab.drivers.base import FloatArray, RigInterface, RigState, RigStatus
 from shakerlab.errors import ReplicationError
 from shakerlab.runfile import RunFile, RunFileError
 
 if TYPE_CHECKING:
-    from shakerlab.drivers.base import RigInterface
     from shakerlab.rig import Rig
-    from shakerlab.signals import TimeHistory
+    from shakerlab.signals import Channel, TimeHistory
     from shakerlab.twr.indicators import Indicators
     from shakerlab.twr.iteration import IterationResult, Replication, ReplicationOptions
 
@@ -52,24 +52,101 @@ class Progress:
         """An iteration was played and saved."""
 
 
-class _ProgressBackend:
-    """Wraps a rig interface so that every play reports progress; everything else passes through."""
+class _ProgressBackend(RigInterface):
+    """The session's backend with a progress report around every play.
+
+    A rig interface in its own right (the engine takes one), it holds no state of its
+    own: every call goes to the backend, whose state it shows.
+    """
 
     def __init__(self, backend: RigInterface, progress: Progress) -> None:
-        self._backend = backend
+        super().__init__(backend.rig)
+        self.inner = backend
+        self.name = backend.name
         self._progress = progress
         self.plays = 0
 
     def __getattr__(self, name: str) -> Any:
-        return getattr(self._backend, name)
+        # backend-specific attributes (simulator, payload, ...) stay reachable
+        if name.startswith("_") or name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
 
-    def play(self, drive: TimeHistory, **kwargs: Any) -> TimeHistory:
+    @property
+    def state(self) -> RigState:
+        return self.inner.state
+
+    @property
+    def watchdog_timeout(self) -> float | None:
+        return self.inner.watchdog_timeout
+
+    def open(self) -> RigInterface:
+        self.inner.open()
+        return self
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def arm(self) -> None:
+        self.inner.arm()
+
+    def disarm(self) -> None:
+        self.inner.disarm()
+
+    def abort(self) -> None:
+        self.inner.abort()
+
+    def estop(self) -> None:
+        self.inner.estop()
+
+    def status(self) -> RigStatus:
+        return self.inner.status()
+
+    def response_channels(self) -> list[Channel]:
+        return self.inner.response_channels()
+
+    def validate_drive(self, drive: TimeHistory) -> FloatArray:
+        return self.inner.validate_drive(drive)
+
+    def check_envelope(self, setpoints: FloatArray, what: str = "drive") -> None:
+        self.inner.check_envelope(setpoints, what)
+
+    def stream(self, blocks: Iterable[FloatArray]) -> Iterator[FloatArray]:
+        return self.inner.stream(blocks)
+
+    def play(self, drive: TimeHistory, *, block_size: int | None = None,
+             progress: Callable[[int, int], None] | None = None) -> TimeHistory:
         self.plays += 1
         callback = self._progress.play(f"play {self.plays}", drive.n_samples)
+
+        def report(done: int, total: int) -> None:
+            callback(done, total)
+            if progress is not None:
+                progress(done, total)
+
         try:
-            return self._backend.play(drive, progress=callback, **kwargs)
+            return self.inner.play(drive, block_size=block_size, progress=report)
         finally:
             self._progress.end_play()
+
+    # the primitives are never reached: every public call above goes to the backend
+    def _open(self) -> None:
+        self.inner.open()
+
+    def _close(self) -> None:
+        self.inner.close()
+
+    def _arm(self) -> None:
+        self.inner.arm()
+
+    def _disarm(self) -> None:
+        self.inner.disarm()
+
+    def _exchange(self, setpoints: FloatArray) -> FloatArray:
+        raise NotImplementedError("a progress wrapper plays through its backend's play/stream")
+
+    def _stop(self, emergency: bool) -> None:
+        (self.inner.estop if emergency else self.inner.abort)()
 
 
 @dataclass

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.drivers.base import RigInterface
 from shakerlab.simulator.core import Simulator
 from shakerlab.simulator.model import S_PS

@@ -36,9 +36,8 @@ def _drive(rig: Rig, seconds: float, seed: int = 0) -> np.ndarray:
 
 def bench_simulator(quick: bool = False) -> dict[str, Any]:
     """Real-time factor etc. of the simulator on the nominal rig (see module docstring)."""
-    from shakerlab.simulator import Simulator
-
     from shakerlab import rig as rigmod
+    from shakerlab.simulator import Simulator
 
     rig = rigmod.load()
     seconds = 20.48 if quick else 81.92

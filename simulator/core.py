@@ -19,13 +19,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from shakerlab.errors import SignalError
 from shakerlab.simulator import integrate as ig
 from shakerlab.simulator import model as md
 from shakerlab.simulator.equilibrium import controller_command, static_state
 from shakerlab.simulator.params import Arrays, build
 from shakerlab.simulator.payloads import SuspendedPayload, build_payload
-
-from shakerlab.errors import SignalError
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
@@ -267,9 +267,8 @@ def simulate(rig: Rig, drive: TimeHistory, *, payload: str | None = None, seed: 
     Raises:
         DriveRejectedError: the drive does not fit the rig.
     """
-    from shakerlab.simulator.backend import SimulatorBackend
-
     from shakerlab.signals import TimeHistory
+    from shakerlab.simulator.backend import SimulatorBackend
 
     backend = SimulatorBackend(rig, payload=payload, seed=seed)
     setpoints = backend.validate_drive(drive)

@@ -35,13 +35,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.simulator import model as md
 from shakerlab.simulator.params import hydraulic_stiffness, orifice_coefficient, rigid_body
 
 if TYPE_CHECKING:
-    from shakerlab.simulator.core import Simulator
-
     from shakerlab.rig import Rig
+    from shakerlab.simulator.core import Simulator
 
 FloatArray = NDArray[np.float64]
 

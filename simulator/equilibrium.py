@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.simulator import model as md
 from shakerlab.simulator.params import Arrays
 

@@ -24,6 +24,7 @@ import math
 
 import numpy as np
 from numba import njit
+
 from shakerlab.simulator.model import (
     S_PA,
     S_PB,

@@ -32,17 +32,16 @@ import numpy as np
 import scipy.fft
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
-from shakerlab.drivers.base import RigInterface
 
+from shakerlab.drivers.base import RigInterface
 from shakerlab.errors import SignalError
 from shakerlab.kinematics import jacobian
 from shakerlab.sensors import sensor_matrix
 from shakerlab.signals.units import STANDARD_GRAVITY
 
 if TYPE_CHECKING:
-    from shakerlab.twr.frf import FRF
-
     from shakerlab.rig import Rig
+    from shakerlab.twr.frf import FRF
 
 __all__ = ["LinearPlant"]
 

@@ -15,11 +15,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.simulator import integrate as ig
 from shakerlab.simulator import model as md
 from shakerlab.simulator.payloads import SuspendedPayload
 from shakerlab.simulator.sensors import SensorChain, sensor_chain
-
 from shakerlab.units import G0
 
 FloatArray = NDArray[np.float64]
@@ -170,9 +170,9 @@ def build(rig: Rig, payload: SuspendedPayload | None, *, substeps: int = 1) -> A
     P[md.P_H] = rig.home_height
 
     mounts = np.zeros((0, md.N_MCOLS))
-    cab_minv = np.zeros((6, 6))
+    cab_minv: FloatArray = np.zeros((6, 6))
     cpos = np.zeros((0, 3))
-    cdir = np.zeros((0, 3))
+    cdir: FloatArray = np.zeros((0, 3))
     n_state = md.N_BASE
     if payload is not None:
         nm = len(payload.mounts)
@@ -198,7 +198,7 @@ def build(rig: Rig, payload: SuspendedPayload | None, *, substeps: int = 1) -> A
             row[md.M_ZONE] = mt.end_zone
         P[md.P_NM] = nm
         P[md.P_CABM] = payload.mass
-        cab_minv = np.linalg.inv(payload.mass_matrix())
+        cab_minv = np.asarray(np.linalg.inv(payload.mass_matrix()), dtype=np.float64)
         cpos = np.array([s.position for s in payload.sensors], dtype=float).reshape(-1, 3)
         cdir = np.array([s.direction for s in payload.sensors], dtype=float).reshape(-1, 3)
         cdir /= np.linalg.norm(cdir, axis=1, keepdims=True)

@@ -18,6 +18,7 @@ import time
 import can
 import numpy as np
 import pytest
+
 from shakerlab.drivers import cia408 as c4
 from shakerlab.drivers.virtual import VirtualPhysics, VirtualValveNetwork
 

@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 import pytest
+
 from shakerlab.drivers import (
     DriveRejectedError,
     EmergencyStopError,
@@ -29,7 +30,6 @@ from shakerlab.drivers import (
     open_backend,
 )
 from shakerlab.drivers import cia408 as c4
-
 from shakerlab.signals import Channel, TimeHistory
 
 

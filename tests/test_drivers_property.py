@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
+
 from shakerlab.drivers import (
     DriveRejectedError,
     RigFaultError,
@@ -23,7 +24,6 @@ from shakerlab.drivers import (
     RigState,
     open_backend,
 )
-
 from shakerlab.signals import Channel, TimeHistory
 
 FS = 800.0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from shakerlab.drivers.ramps import (
     QUINTIC_PEAK_ACCELERATION,
     QUINTIC_PEAK_VELOCITY,

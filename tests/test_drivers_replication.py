@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 import pytest
-from shakerlab.drivers import open_backend
 
+from shakerlab.drivers import open_backend
 from shakerlab.signals import Channel, TimeHistory
 
 
@@ -97,6 +97,7 @@ def test_can_paced_streams_without_loss(rig) -> None:  # type: ignore[no-untyped
 def test_twr_replication_through_virtual_can(rig) -> None:  # type: ignore[no-untyped-def]
     """TWR iterations through the CAN stack track the in-process ones (same identified model)."""
     import scipy.signal
+
     from shakerlab.twr import IdentificationOptions, Replication, StopCriteria
 
     fs = rig.sample_rate

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from shakerlab.drivers import cia408 as c4
 from shakerlab.drivers import open_backend
 from shakerlab.drivers.bench import random_drive_blocks

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from shakerlab.drivers import (
     DriveRejectedError,
     RigInterfaceError,
@@ -14,7 +15,6 @@ from shakerlab.drivers import (
 from shakerlab.drivers import cia408 as c4
 from shakerlab.drivers.canbus import CanRig, bus_config
 from shakerlab.drivers.supervisor import SupervisedRig, Supervisor, supervise
-
 from shakerlab.signals import Channel, TimeHistory
 
 
@@ -146,7 +146,6 @@ def _variant(tmp_path, name: str, old: str, new: str):  # type: ignore[no-untype
 
 def test_a_drive_made_for_another_rig_file_is_refused_in_one_line(rig, tmp_path) -> None:  # type: ignore[no-untyped-def]
     from shakerlab.drivers.supervisor import check_drive_header
-
     from shakerlab.io.header import drive_header, rig_fingerprint
 
     n = int(rig.sample_rate)

@@ -12,8 +12,6 @@ import functools
 
 import numpy as np
 import pytest
-from shakerlab.simulator import SimulatorBackend, simulate
-from shakerlab.simulator.payloads import build_payload
 
 from shakerlab import rig as rig_mod
 from shakerlab.evaluation.linear_cab import LinearCab
@@ -24,6 +22,8 @@ from shakerlab.evaluation.run import (
     target_poses,
 )
 from shakerlab.evaluation.thesis import AIR_SPRING_PEAKS, TABLE_5_2, TABLE_7_2
+from shakerlab.simulator import SimulatorBackend, simulate
+from shakerlab.simulator.payloads import build_payload
 
 
 @functools.cache

@@ -6,12 +6,12 @@ import math
 
 import numpy as np
 import pytest
-from shakerlab.simulator.payloads import build_payload
 
 from shakerlab.evaluation import airspring
 from shakerlab.evaluation.linear_cab import DOF_NAMES, DOF_UNITS, LinearCab
 from shakerlab.evaluation.thesis import AIR_SPRING_PEAKS
 from shakerlab.signals import Channel, TimeHistory
+from shakerlab.simulator.payloads import build_payload
 
 
 @pytest.fixture(scope="module")

@@ -9,8 +9,8 @@ import sys
 import time
 
 import numpy as np
-from shakerlab.drivers import open_backend
 
+from shakerlab.drivers import open_backend
 from shakerlab.rig import load
 from shakerlab.signals import Channel, TimeHistory
 
@@ -71,6 +71,7 @@ def test_monitor_without_server_fails_in_one_line() -> None:
 def test_open_backend_remote_unknown_server_is_a_timeout() -> None:
     rig = load()
     import pytest
+
     from shakerlab.drivers import RigTimeoutError
 
     with pytest.raises(RigTimeoutError, match="is the server running"):

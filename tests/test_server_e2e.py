@@ -10,11 +10,11 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import zmq
+
 from shakerlab.drivers import RigState, open_backend
 from shakerlab.drivers.protocol import LeaseError
 from shakerlab.drivers.remote import RigClient, TelemetrySubscriber
 from shakerlab.drivers.server import RigServer, supervised
-
 from shakerlab.signals import Channel, TimeHistory
 
 
@@ -184,6 +184,7 @@ def test_restarted_server_clients_reconnect_and_resume(rig) -> None:
 
 def test_short_replication_through_remote_matches_in_process(rig) -> None:
     import scipy.signal
+
     from shakerlab.twr import IdentificationOptions, Replication, StopCriteria
 
     fs = rig.sample_rate

@@ -14,11 +14,11 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import zmq
+
 from shakerlab.drivers import EmergencyStopError, RigState, RigStateError, open_backend
 from shakerlab.drivers.protocol import MAX_FRAME_BYTES, encode_request
 from shakerlab.drivers.remote import RigClient
 from shakerlab.drivers.server import RigServer, supervised
-
 from shakerlab.signals import Channel, TimeHistory
 
 

@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 import zmq
+
 from shakerlab.drivers import open_backend
 from shakerlab.drivers.errors import DriveRejectedError, RigStateError
 from shakerlab.drivers.protocol import (
@@ -26,7 +27,6 @@ from shakerlab.drivers.protocol import (
 )
 from shakerlab.drivers.remote import RigClient
 from shakerlab.drivers.server import RigServer, supervised
-
 from shakerlab.rig import load
 
 N_MESSAGES = 10_000

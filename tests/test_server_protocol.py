@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import zmq
 import zmq.auth
+
 from shakerlab.drivers.keys import AllowList, generate_keypair, load_public_key, load_secret_key
 from shakerlab.drivers.protocol import (
     MAX_ARRAY_BYTES,

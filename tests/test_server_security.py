@@ -14,6 +14,7 @@ import time
 
 import pytest
 import zmq
+
 from shakerlab.drivers import open_backend
 from shakerlab.drivers.keys import generate_keypair
 from shakerlab.drivers.protocol import AuthenticationError, ServerConfigError

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from shakerlab.drivers import DriveRejectedError, open_backend
-from shakerlab.simulator import Simulator, SimulatorBackend, simulate
 
+from shakerlab.drivers import DriveRejectedError, open_backend
 from shakerlab.errors import SignalError
 from shakerlab.signals import Channel, TimeHistory
+from shakerlab.simulator import Simulator, SimulatorBackend, simulate
 
 G0 = 9.80665
 

@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 from scipy import signal
+
 from shakerlab.simulator import PAYLOADS, Mount, Simulator, build_payload, register_payload
 from shakerlab.simulator import model as md
 from shakerlab.simulator.payloads import cab_on_mounts

@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 from scipy import signal
-from shakerlab.simulator import Simulator
 
 from shakerlab import kinematics as K
+from shakerlab.simulator import Simulator
 
 G0 = 9.80665
 

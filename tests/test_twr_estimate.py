@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.signal
-from shakerlab.twr.estimate import cross_spectra, h1, hv, multisine, ordinary_coherence
-from shakerlab.twr.excitation import orthogonal_multisine
 
 from shakerlab.signals import TimeHistory
+from shakerlab.twr.estimate import cross_spectra, h1, hv, multisine, ordinary_coherence
+from shakerlab.twr.excitation import orthogonal_multisine
 
 FS = 800.0
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
-from shakerlab.twr.frf import FRF
 
 from shakerlab.errors import SignalError, SignalFileError
+from shakerlab.twr.frf import FRF
 
 
 def _frf(seed: int = 0, n_f: int = 17) -> FRF:

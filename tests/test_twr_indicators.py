@@ -5,6 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import rainflow
+
+from shakerlab import comfort
+from shakerlab.errors import SignalError
+from shakerlab.signals import TimeHistory
 from shakerlab.twr.indicators import (
     StopCriteria,
     band_limit,
@@ -13,10 +17,6 @@ from shakerlab.twr.indicators import (
     indicators,
     stop_reason,
 )
-
-from shakerlab import comfort
-from shakerlab.errors import SignalError
-from shakerlab.signals import TimeHistory
 
 FS = 800.0
 N = 2**14

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from shakerlab.twr.frf import FRF
-from shakerlab.twr.inverse import band_window, inverse_frf, pseudo_inverse
 
 from shakerlab.errors import SignalError
+from shakerlab.twr.frf import FRF
+from shakerlab.twr.inverse import band_window, inverse_frf, pseudo_inverse
 
 
 def _random(shape, seed=0):

@@ -5,16 +5,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from shakerlab.drivers import open_backend
-from shakerlab.simulator.linear import LinearPlant
-from shakerlab.twr import FRF, Replication, StopCriteria
-from shakerlab.twr.excitation import band_limited_noise
 
 from shakerlab import rig as rigfile
+from shakerlab.drivers import open_backend
 from shakerlab.errors import ReplicationError
 from shakerlab.kinematics import DOF_NAMES, jacobian
 from shakerlab.sensors import dof_matrix
 from shakerlab.signals import Channel, TimeHistory, resample
+from shakerlab.simulator.linear import LinearPlant
+from shakerlab.twr import FRF, Replication, StopCriteria
+from shakerlab.twr.excitation import band_limited_noise
 
 RIG = rigfile.load()
 FS = RIG.sample_rate

@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from shakerlab.simulator import SimulatorBackend
-from shakerlab.twr import Replication, StopCriteria
 
 from shakerlab import rig as rigfile
 from shakerlab import synth
+from shakerlab.simulator import SimulatorBackend
+from shakerlab.twr import Replication, StopCriteria
 
 RIG = rigfile.load()
 

@@ -298,10 +298,9 @@ def test_a_refused_target_leaves_nothing_behind_and_speaks_cli(case, tmp_path):
 
 def test_the_engine_keeps_its_api_words(rig, tmp_path):
     from shakerlab.drivers import open_backend
-    from shakerlab.twr.iteration import Replication
-
     from shakerlab.errors import ReplicationError
     from shakerlab.signals import resample
+    from shakerlab.twr.iteration import Replication
 
     t = resample(io.read(short_target(tmp_path / "t.h5")), 500.0)
     with pytest.raises(ReplicationError) as exc:

@@ -51,13 +51,12 @@ def bench_replication(
     options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Replicate one synthesised condition on the simulator (rigid 500 kg payload)."""
-    from shakerlab.simulator import SimulatorBackend
-    from shakerlab.twr.indicators import StopCriteria
-    from shakerlab.twr.iteration import Replication
-
     from shakerlab import rig as rigfile
     from shakerlab import synth
     from shakerlab.errors import ShakerlabError
+    from shakerlab.simulator import SimulatorBackend
+    from shakerlab.twr.indicators import StopCriteria
+    from shakerlab.twr.iteration import Replication
 
     t_start = time.perf_counter()
     rig = rigfile.load()
@@ -114,13 +113,12 @@ def bench_replication(
 
 def bench_compute(repeats: int = 5) -> dict[str, Any]:
     """Time one drive correction (6 x 65 536 samples) and one H1 estimate (6 + 6 x 2^17)."""
+    from shakerlab import rig as rigfile
+    from shakerlab.signals import Channel, TimeHistory
     from shakerlab.simulator.linear import LinearPlant
     from shakerlab.twr.estimate import h1
     from shakerlab.twr.excitation import band_limited_noise
     from shakerlab.twr.iteration import Replication, correct_drive
-
-    from shakerlab import rig as rigfile
-    from shakerlab.signals import Channel, TimeHistory
 
     rig = rigfile.load()
     fs = rig.sample_rate
@@ -132,6 +130,7 @@ def bench_compute(repeats: int = 5) -> dict[str, Any]:
     drive = np.zeros((rep.n_record, 6))
     error = rep._desired          # a full-size error record
     times = []
+    assert rep._hinv is not None          # use_model computed the inverse
     for _ in range(repeats):
         t0 = time.perf_counter()
         correct_drive(drive, error, rep._hinv, rep.lines, gain=rep._gain, taper=rep.taper,

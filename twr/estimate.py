@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import get_window
-from shakerlab.twr.frf import FRF
 
 from shakerlab.errors import SignalError
+from shakerlab.twr.frf import FRF
 
 __all__ = [
     "CrossSpectra",

@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from shakerlab.twr.inverse import band_window
 
 from shakerlab.errors import SignalError
+from shakerlab.twr.inverse import band_window
 
 __all__ = [
     "DEFAULT_BAND",

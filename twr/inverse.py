@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from shakerlab.twr.frf import FRF
 
 from shakerlab.errors import SignalError
+from shakerlab.twr.frf import FRF
 
 __all__ = ["band_window", "inverse_frf", "pseudo_inverse"]
 

@@ -60,6 +60,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import scipy.fft
 from numpy.typing import ArrayLike, NDArray
+
+from shakerlab.errors import Fix, ReplicationError, ShakerlabError
+from shakerlab.kinematics import DOF_NAMES, check_extensions
 from shakerlab.twr.estimate import h1, hv, multisine
 from shakerlab.twr.excitation import (
     band_limited_noise,
@@ -79,12 +82,8 @@ from shakerlab.twr.indicators import (
 from shakerlab.twr.inverse import band_window, pseudo_inverse
 from shakerlab.twr.space import SPACES, Space, target_kind
 
-from shakerlab.errors import Fix, ReplicationError, ShakerlabError
-from shakerlab.kinematics import DOF_NAMES, check_extensions
-
 if TYPE_CHECKING:
     from shakerlab.drivers.base import RigInterface
-
     from shakerlab.rig import Rig
     from shakerlab.signals import TimeHistory
 
@@ -687,7 +686,7 @@ class Replication:
         self.window = band_window(self.line_frequencies, (clo, chi), opts.transition)
         if opts.periodic:
             self.taper = None
-            self.play_window = fade_window(self.n_played, self.n_fade)
+            self.play_window: FloatArray | None = fade_window(self.n_played, self.n_fade)
             self._rest: ReturnToRest | None = None
         else:
             self.taper = fade_window(self.n_record, self.n_fade)

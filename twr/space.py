@@ -21,12 +21,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from shakerlab.twr.frf import FRF
 
 from shakerlab.errors import ReplicationError
 from shakerlab.kinematics import DOF_NAMES, DOF_UNITS, forward, home_lengths, inverse, jacobian
 from shakerlab.sensors import DOF_ACCEL_UNITS, dof_matrix, sensor_matrix
 from shakerlab.signals.units import STANDARD_GRAVITY
+from shakerlab.twr.frf import FRF
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
