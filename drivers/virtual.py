@@ -54,6 +54,7 @@ from shakerlab.drivers import cia408 as c4
 from shakerlab.drivers import daq as dq
 from shakerlab.drivers.ramps import ramp_home
 from shakerlab.drivers.streaming import RAMP_SHAPE
+from shakerlab.units import STANDARD_GRAVITY
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
@@ -638,7 +639,7 @@ class VirtualDaq:
         self.fifo_capacity = fifo_capacity
         self.codec = c4.PositionCodec.for_rig(rig)
         lsb = adc_lsb(rig) / 2.0**DAQ_EXTRA_BITS
-        scale = np.array([1.0 if c.unit != "g" else 1.0 / 9.80665 for c in rig.response_channels])
+        scale = np.array([1.0 if c.unit != "g" else 1.0 / STANDARD_GRAVITY for c in rig.response_channels])
         self.in_lsb = lsb * scale
         self.info = dq.DaqInfo(physics.n_response, 6 if outputs else 0, fifo_capacity, physics.sample_rate,
                                self.in_lsb, np.full(6 if outputs else 0, self.codec.lsb))

@@ -336,6 +336,8 @@ class Rig:
     response_channels: tuple[SensorChannel, ...]
     hardware: Hardware
     raw: Mapping[str, Any] = field(repr=False)
+    #: the rig file's text as read (what run files store)
+    text: str = field(default="", repr=False)
 
     @cached_property
     def geometry(self) -> Geometry:
@@ -359,8 +361,8 @@ class Rig:
         return float(np.mean(home_lengths(self)))
 
     def to_toml_text(self) -> str:
-        """The source file's text (stored in run files)."""
-        return self.source.read_text(encoding="utf-8") if self.source.exists() else ""
+        """The rig file's text as it was read (stored in run files)."""
+        return self.text
 
 
 # --------------------------------------------------------------------------- loading
@@ -396,16 +398,33 @@ def load(path: str | Path | None = None) -> Rig:
     except OSError as exc:
         raise RigFileError(f"{src}: cannot read rig file: {exc.strerror}") from None
     try:
-        doc = tomllib.loads(text.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        decoded = text.decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise RigFileError(f"{src}: not valid TOML: {exc}") from None
-    return _Builder(src, doc).build()
+    return loads(decoded, source=src)
+
+
+def loads(text: str, *, source: str | Path = "<string>") -> Rig:
+    """Validate a rig file's text; ``source`` names it in errors and becomes :attr:`Rig.source`.
+
+    Run files keep their rig file's text and are read back through this.
+
+    Raises:
+        RigFileError: naming ``source``, the key and the problem.
+    """
+    src = Path(source)
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise RigFileError(f"{src}: not valid TOML: {exc}") from None
+    return _Builder(src, doc, text).build()
 
 
 class _Builder:
-    def __init__(self, src: Path, doc: dict[str, Any]) -> None:
+    def __init__(self, src: Path, doc: dict[str, Any], text: str = "") -> None:
         self.src = src
         self.doc = doc
+        self.text = text
 
     def fail(self, key: str, problem: str) -> RigFileError:
         return RigFileError(f"{self.src}: {key}: {problem}")
@@ -605,7 +624,7 @@ class _Builder:
             cylinder=cyl, valve=valve, hydraulics=hyd, controller=ctl, envelope=envelope,
             spec_payload_mass=s["spec"]["payload_mass"], spec=tuple(spec_points), sensors=sensors,
             drive_channels=drive_channels, response_channels=tuple(response), hardware=hardware,
-            raw=self.doc,
+            raw=self.doc, text=self.text,
         )
         self.check_geometry(rig)
         self.check_sensors(rig)

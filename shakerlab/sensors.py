@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from shakerlab.errors import SignalError
 from shakerlab.kinematics import DOF_NAMES
+from shakerlab.units import STANDARD_GRAVITY
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
@@ -47,7 +48,7 @@ def _unit_factor(unit: str) -> float:
     if unit == "m/s^2":
         return 1.0
     if unit == "g":
-        return 9.80665
+        return STANDARD_GRAVITY
     raise SignalError(f"accelerometer unit {unit!r} is not 'm/s^2' or 'g'")
 
 

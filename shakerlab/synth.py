@@ -56,6 +56,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shakerlab.errors import SignalError
+from shakerlab.kinematics import DOF_NAMES
 from shakerlab.synth_conditions import CALIBRATION, CONDITIONS, Condition, DofLevels
 
 if TYPE_CHECKING:
@@ -89,7 +90,6 @@ __all__ = [
     "synthesize_array",
 ]
 
-DOF_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
 DOF_UNITS: tuple[str, ...] = ("m/s^2", "m/s^2", "m/s^2", "rad/s^2", "rad/s^2", "rad/s^2")
 #: ISO 2631-1 frequency weighting assumed per DOF for the calibration against the thesis
 DOF_WEIGHTINGS: dict[str, str] = {

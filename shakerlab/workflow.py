@@ -23,6 +23,7 @@ import numpy as np
 from shakerlab.compare import indicator_rows
 from shakerlab.drivers.base import FloatArray, RigInterface, RigState, RigStatus
 from shakerlab.errors import ReplicationError
+from shakerlab.progress import Progress
 from shakerlab.runfile import RunFile, RunFileError
 
 if TYPE_CHECKING:
@@ -33,23 +34,6 @@ if TYPE_CHECKING:
 
 DEFAULT_OUT = Path("shakerlab-run")
 DEFAULT_CONDITION = "IX"
-
-
-class Progress:
-    """Progress sink: the default does nothing (tests, JSON-only runs)."""
-
-    def stage(self, text: str) -> None:
-        """A new step begins."""
-
-    def play(self, label: str, total: int) -> Callable[[int, int], None]:
-        """Start a play of ``total`` samples; returns the per-block callback."""
-        return lambda done, total: None
-
-    def end_play(self) -> None:
-        """The current play finished."""
-
-    def iteration(self, result: IterationResult) -> None:
-        """An iteration was played and saved."""
 
 
 class _ProgressBackend(RigInterface):
@@ -323,17 +307,17 @@ def iterate(session: Session, run: RunFile, rep: Replication, *, resume: bool = 
             last = run.iteration(done[-1])
             drive = last.drive_space if last.drive_space is not None else last.drive
             rep.resume(drive, iteration=last.index, response=last.response)
-            if last.indicators.get("status") not in (None, "", "None"):
+            if last.status is not None:
                 raise ReplicationError(
-                    f"{run.path}: iteration {last.index} already ended the run ({last.indicators['status']}); "
+                    f"{run.path}: iteration {last.index} already ended the run ({last.status}); "
                     "nothing to resume"
                 )
     session.progress.stage("iteration")
     for result in rep.iterate():
         sens, dof = channel_and_dof_indicators(rep, result.response)
-        record = {**result.to_dict(), "channels": indicator_rows(sens), "dofs": indicator_rows(dof)}
-        run.append_iteration(result.iteration, result.drive, result.response, record,
-                             drive_space=result.drive_space)
+        summary = {k: v for k, v in result.to_dict().items() if k != "indicators"}
+        run.append_iteration(result.iteration, result.drive, result.response, channels=sens, dofs=dof,
+                             summary=summary, drive_space=result.drive_space)
         session.progress.iteration(result)
         yield result
 
@@ -389,10 +373,9 @@ def verify(session: Session, run: RunFile, rep: Replication, last: IterationResu
         value, name = max(pairs)
         reason = (f"not converged (engine stop: {status}): worst {name} at {value:.4f} > {tol:g} "
                   "(true RMS error ratio; every DOF and every sensor channel must be within)")
-    record = {"best_iteration": rep.best_iteration, "channels": indicator_rows(sens), "dofs": indicator_rows(dof),
-              "indicators": (sens if rep.target_kind == "sensor" else dof).to_dict(),
-              "span": [rep.span.start, rep.span.stop - rep.span.start], "band_hz": list(rep.options.band)}
-    run.write_verification(drive, response, record, converged=converged, reason=reason)
+    run.write_verification(drive, response, channels=sens, dofs=dof, converged=converged, reason=reason,
+                           span=(rep.span.start, rep.span.stop - rep.span.start), band=rep.options.band,
+                           best_iteration=rep.best_iteration)
     iterations = last.iteration if last is not None else 0
     return Outcome(converged, reason, iterations, rep.best_iteration, indicator_rows(sens), indicator_rows(dof),
                    rep.options.band, tol, run.path)
@@ -453,11 +436,8 @@ def drive_file(run: RunFile) -> TimeHistory:
     if ver is None:
         raise RunFileError(f"{run.path}: holds no verification play, so no verified drive")
     settings = run.settings()
-    span = ver.indicators.get("span")
-    band = ver.indicators.get("band_hz")
     header = drive_header(run.load_rig(), target=str(settings.get("target", "")) or None,
-                          span=(int(span[0]), int(span[1])) if span else None,
-                          band=(float(band[0]), float(band[1])) if band else None)
+                          span=ver.span, band=ver.band)
     return ver.drive.with_metadata(header)
 
 

@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 
 from shakerlab.simulator import model as md
 from shakerlab.simulator.params import hydraulic_stiffness, orifice_coefficient, rigid_body
+from shakerlab.units import STANDARD_GRAVITY
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
@@ -93,7 +94,7 @@ def static_leg_forces(rig: Rig, payload_mass: float | None = None) -> FloatArray
     from ``J^-T`` and the weights (independent of any simulation)."""
     from shakerlab.kinematics import jacobian
 
-    g = 9.80665
+    g = STANDARD_GRAVITY
     m, cog, _ = rigid_body(rig, None, without_mode=False)
     if payload_mass is not None:
         m = m - rig.payload.mass + payload_mass

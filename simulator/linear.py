@@ -37,7 +37,7 @@ from shakerlab.drivers.base import RigInterface
 from shakerlab.errors import SignalError
 from shakerlab.kinematics import jacobian
 from shakerlab.sensors import sensor_matrix
-from shakerlab.signals.units import STANDARD_GRAVITY
+from shakerlab.units import STANDARD_GRAVITY
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig

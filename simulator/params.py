@@ -20,7 +20,7 @@ from shakerlab.simulator import integrate as ig
 from shakerlab.simulator import model as md
 from shakerlab.simulator.payloads import SuspendedPayload
 from shakerlab.simulator.sensors import SensorChain, sensor_chain
-from shakerlab.units import G0
+from shakerlab.units import STANDARD_GRAVITY
 
 FloatArray = NDArray[np.float64]
 
@@ -129,7 +129,7 @@ def build(rig: Rig, payload: SuspendedPayload | None, *, substeps: int = 1) -> A
     P[md.P_MASS] = m
     P[md.P_COG:md.P_COG + 3] = cog
     P[md.P_IB:md.P_IB + 9] = inertia.ravel()
-    P[md.P_GRAV] = G0
+    P[md.P_GRAV] = STANDARD_GRAVITY
     P[md.P_MP] = cyl.moving_mass
     P[md.P_LMID] = rig.mid_stroke_length
     P[md.P_HALF] = cyl.stroke / 2.0

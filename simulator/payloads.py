@@ -51,13 +51,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shakerlab.errors import RigFileError
+from shakerlab.units import STANDARD_GRAVITY
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
 
 FloatArray = NDArray[np.float64]
-
-G0 = 9.80665
 
 
 @dataclass(frozen=True)
@@ -231,7 +230,7 @@ class SuspendedPayload:
 
     def static_deflection(self) -> FloatArray:
         """``(6,)`` sag of the body under gravity on the static stiffness (m, rad)."""
-        w = np.array([0.0, 0.0, -self.mass * G0, 0.0, 0.0, 0.0])
+        w = np.array([0.0, 0.0, -self.mass * STANDARD_GRAVITY, 0.0, 0.0, 0.0])
         return np.linalg.solve(self.stiffness_matrix(), w)
 
     def preloads(self) -> FloatArray:

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
-from shakerlab.units import G0
+from shakerlab.units import STANDARD_GRAVITY
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
@@ -74,11 +74,11 @@ def sensor_chain(rig: Rig, integration_rate: float, units: Sequence[str]) -> Sen
     """The chain for ``rig`` at ``integration_rate`` Hz; ``units`` per channel ('m/s^2' or 'g')."""
     s = rig.sensors
     density = max(float(s.noise_density), MIN_NOISE_DENSITY)
-    sigma = density * G0 * math.sqrt(integration_rate / 2.0)
+    sigma = density * STANDARD_GRAVITY * math.sqrt(integration_rate / 2.0)
     fc = min(s.anti_alias_frequency, 0.45 * integration_rate)
     sos = signal.butter(ANTI_ALIAS_ORDER, fc, btype="low", fs=integration_rate, output="sos")
     # the loop's sections are normalised with a0 = 1 (scipy's convention)
     lsb = 2.0 * s.range / 2.0**s.adc_bits
-    scale = np.array([1.0 / G0 if u == "g" else 1.0 for u in units])
+    scale = np.array([1.0 / STANDARD_GRAVITY if u == "g" else 1.0 for u in units])
     return SensorChain(density, sigma, np.ascontiguousarray(sos, dtype=float), lsb,
                        float(2 ** (s.adc_bits - 1)), scale)

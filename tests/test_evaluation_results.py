@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from shakerlab.comfort import EIGHT_HOURS
+from shakerlab.comfort import EIGHT_HOURS, combined_rms, combined_vdv
 from shakerlab.errors import SignalError
-from shakerlab.evaluation.results import compare_comfort
-from shakerlab.evaluation.thesis import TABLE_3_2, TABLE_3_3, TABLE_5_2, TABLE_7_2, ThesisRow
+from shakerlab.evaluation.results import DofRow, compare_comfort
+from shakerlab.evaluation.thesis import TABLE_3_2, TABLE_3_3, TABLE_5_2, TABLE_7_2
 from shakerlab.signals import Channel, TimeHistory
 
 DOFS = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -74,14 +74,31 @@ def test_mismatched_records_are_refused(pair) -> None:  # type: ignore[no-untype
         compare_comfort(inp, out.select(["x", "y", "z"]))
 
 
-def test_thesis_tables_are_consistent_with_themselves() -> None:
-    # eq. 3.2 on the printed per-axis VDVs gives the printed sum rows (rounding)
+def test_combined_values_give_the_thesis_sum_rows() -> None:
+    # shakerlab.comfort's eq. 3.2 (VDV) and eq. 2.5 (r.m.s., k = 1.4, 1.4, 1) on the
+    # thesis' printed per-axis values give its printed "sum" rows (4-digit rounding);
+    # a wrong exponent or axis factor misses them by far more than the rounding
+    rows_checked = 0
     for table in (TABLE_7_2, TABLE_5_2):
         for rows in table.values():
             x, y, z, s = (rows[d] for d in ("x", "y", "z", "sum"))
-            assert isinstance(s, ThesisRow)
-            assert (x.vdv_out**4 + y.vdv_out**4 + z.vdv_out**4) ** 0.25 == pytest.approx(s.vdv_out, rel=2e-3)
-    # Table 5.2 "in" is the Table 3.2 signal; Table 3.3 (rubber) amplifies Table 3.2 vertically
-    assert TABLE_5_2["XVIII"]["z"].vdv_in == TABLE_3_2["XVIII"]["z"][1]
-    assert TABLE_3_3["XVIII"]["z"][1] > TABLE_3_2["XVIII"]["z"][1]
-    assert TABLE_7_2["IX"]["z"].vdv_attenuation > 0.5
+            assert isinstance(s, DofRow) and s.dof == "sum"
+            for side in ("in", "out"):
+                vx, vy, vz, vs = (getattr(r, f"vdv_{side}") for r in (x, y, z, s))
+                assert float(combined_vdv(vx, vy, vz)) == pytest.approx(vs, rel=2e-3)
+                rx, ry, rz, rs = (getattr(r, f"rms_{side}") for r in (x, y, z, s))
+                assert float(combined_rms(rx, ry, rz)) == pytest.approx(rs, rel=2e-3)
+                rows_checked += 1
+    # Tables 3.2 (cab base) and 3.3 (cab floor, rubber mounts); Table 3.3's r.m.s. sums
+    # are printed without eq. 2.5's 1.4 factors on x and y (they fit k = 1, 1, 1 only)
+    for table, k in ((TABLE_3_2, (1.4, 1.4, 1.0)), (TABLE_3_3, (1.0, 1.0, 1.0))):
+        for rows in table.values():
+            (rx, vx), (ry, vy), (rz, vz), (rs, vs) = (rows[d] for d in ("x", "y", "z", "sum"))
+            assert float(combined_vdv(vx, vy, vz)) == pytest.approx(vs, rel=2e-3)
+            assert float(combined_rms(rx, ry, rz, k)) == pytest.approx(rs, rel=2e-3)
+            rows_checked += 1
+    assert float(combined_rms(0.1073, 0.1002, 1.4186)) == pytest.approx(1.4334, abs=1e-4)  # 3.3 X, eq. 2.5
+    assert rows_checked == 2 * (len(TABLE_7_2) + len(TABLE_5_2)) + len(TABLE_3_2) + len(TABLE_3_3)
+    # the attenuation of a row is 1 - out/in of its printed values
+    assert TABLE_7_2["IX"]["z"].vdv_attenuation == pytest.approx(
+        1.0 - TABLE_7_2["IX"]["z"].vdv_out / TABLE_7_2["IX"]["z"].vdv_in)

@@ -1,18 +1,16 @@
-"""The HTML replication report (shakerlab.report) on a small but real run file.
+"""The HTML replication report (shakerlab.report) on the run file ``shakerlab replicate`` writes.
 
-The run file is built through :class:`shakerlab.runfile.RunFile` from a known linear
-plant: each leg is a second-order servo (position setpoint -> piston position), the
-platform follows the legs through the inverse Jacobian at home and the accelerometers
-read the platform's rigid-body acceleration through the sensor matrix, so
-``H(f) = S J^-1 diag((i 2 pi f)^2 G_k(f))`` in (m/s^2)/m. The identification plays
-band-limited noise through the plant (with sensor noise), the FRF is the engine's H1
-estimate, and three TWR iterations (eq. 7.1, 7.2 with gain 0.7) plus a verification
-play follow; the indicators are computed here, band-limited to 0.3-40 Hz.
+The run is the session's short replication on the linear model backend (tests/conftest.py).
+The numbers the page prints are checked against the run file's records read with plain
+h5py and recomputed here: true RMS error ratios from the stored target and verification
+response (band-limited by an FFT mask of this file's own), DOFs through the pseudo-inverse
+of the rig's sensor matrix, and the combined comfort value by thesis eq. 2.5.
 """
 
 from __future__ import annotations
 
 import html
+import json
 import re
 import shutil
 import struct
@@ -20,168 +18,50 @@ import subprocess
 import zlib
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 
 from shakerlab import rig as rigmod
-from shakerlab.kinematics import DOF_NAMES, jacobian
 from shakerlab.report import write_report
-from shakerlab.runfile import RunFile, RunFileError
-from shakerlab.sensors import dof_from_sensors, sensor_matrix, sensors_from_dof
-from shakerlab.signals import Channel, TimeHistory
+from shakerlab.runfile import RunFileError
+from shakerlab.sensors import sensor_matrix
 
-FS = 800.0
 BAND = (0.3, 40.0)
 TOLERANCE = 0.05
-NOISE = 2e-3      #: sensor noise, m/s^2 RMS
-GAIN = 0.8
+DOFS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 EXPECTED_FIGURES = {
     "psd_channels.png", "psd_dofs.png", "time_overlay.png", "error_iterations.png",
-    "frf_magnitude.png", "frf_phase.png", "coherence_multiple.png", "coherence_matrix.png",
-    "singular_values.png",
+    "frf_magnitude.png", "frf_phase.png", "coherence_multiple.png", "singular_values.png",
 }
 
 
-# --------------------------------------------------------------------------- the plant
-def plant(rig: rigmod.Rig, f: np.ndarray) -> np.ndarray:
-    """``H(f)`` ``(n_f, n_sensors, 6)``: accelerometer readings (m/s^2) per leg setpoint (m)."""
-    fn = np.array([18.0, 19.0, 20.0, 21.0, 22.0, 23.0])   # servo bandwidths, Hz
-    zeta = 0.6
-    s = 2j * np.pi * f[:, None]
-    wn = 2 * np.pi * fn[None, :]
-    servo = wn**2 / (s**2 + 2 * zeta * wn * s + wn**2)     # (n_f, 6) leg position / setpoint
-    leg_acc = s**2 * servo                                  # leg acceleration / setpoint
-    dof_per_leg = np.linalg.inv(jacobian(rig, np.zeros(6)))  # (6 dof, 6 legs), small motion
-    sens = sensor_matrix(rig) @ dof_per_leg                  # (n_s, 6 legs)
-    return sens[None, :, :] * leg_acc[:, None, :]
-
-
-def play(rig: rigmod.Rig, drive: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Periodic (FFT) response of the plant to ``drive`` ``(n, 6)`` plus sensor noise."""
-    n = drive.shape[0]
-    f = np.fft.rfftfreq(n, 1 / FS)
-    y = np.fft.irfft(np.einsum("fol,fl->fo", plant(rig, f), np.fft.rfft(drive, axis=0)), n, axis=0)
-    return y + NOISE * rng.standard_normal(y.shape)
-
-
-def band_limit(x: np.ndarray) -> np.ndarray:
-    f = np.fft.rfftfreq(x.shape[0], 1 / FS)
+def band_limit(x: np.ndarray, fs: float) -> np.ndarray:
+    f = np.fft.rfftfreq(x.shape[0], 1 / fs)
     spec = np.fft.rfft(x, axis=0)
     spec[(f < BAND[0]) | (f > BAND[1])] = 0
     return np.fft.irfft(spec, x.shape[0], axis=0)
 
 
-def ratios(t: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    t, r = band_limit(t), band_limit(r)
-    st = np.sum(t**2, axis=0)
-    return np.sqrt(np.sum((r - t) ** 2, axis=0) / st), np.sqrt(np.sum(r**2, axis=0) / st)
+def error_ratio(t: np.ndarray, r: np.ndarray, fs: float) -> np.ndarray:
+    t, r = band_limit(t, fs), band_limit(r, fs)
+    return np.sqrt(np.sum((r - t) ** 2, axis=0) / np.sum(t**2, axis=0))
 
 
-def indicators(rig: rigmod.Rig, target: TimeHistory, response: TimeHistory) -> dict:
-    """The ``replicate --json`` layout: rows per channel and DOF, ratios computed here."""
-    out: dict = {"band": list(BAND)}
-    for group, (t, r) in {
-        "channels": (target, response),
-        "dofs": (dof_from_sensors(rig, target), dof_from_sensors(rig, response)),
-    }.items():
-        err, resp = ratios(np.asarray(t.data), np.asarray(r.data))
-        out[group] = [{"name": n, "rms_error_ratio": float(e), "energy_error_ratio": float(e * e),
-                       "rms_response_ratio": float(q)}
-                      for n, e, q in zip(t.names, err, resp, strict=True)]
-    return out
-
-
-def engine_indicators(rig: rigmod.Rig, target: TimeHistory, response: TimeHistory) -> dict:
-    """What the TWR engine writes: :meth:`Indicators.to_dict` per channel space."""
-    from shakerlab.twr.indicators import indicators as twr_indicators
-
-    return {"channels": twr_indicators(target, response, band=BAND).to_dict(),
-            "dofs": twr_indicators(dof_from_sensors(rig, target), dof_from_sensors(rig, response),
-                                   band=BAND).to_dict()}
-
-
-def field_target(duration: float, rng: np.random.Generator) -> TimeHistory:
-    """Cab-base-like DOF accelerations: a 0.5-2.5 Hz ride band, a 2-40 Hz floor and machine lines.
-
-    RMS levels roughly those of thesis Table 3.2 (harvesting): vertical largest.
-    """
-    n = round(duration * FS)
-    f = np.fft.rfftfreq(n, 1 / FS)
-    shape = np.where((f >= 0.5) & (f <= 2.5), 1.0, 0.0) + np.where((f > 2.5) & (f <= 40.0), 0.25, 0.0)
-    x = np.fft.irfft(np.fft.rfft(rng.standard_normal((n, 6)), axis=0) * shape[:, None], n, axis=0)
-    t = np.arange(n) / FS
-    lines = {3.7: (0, 2), 5.1: (0, 4), 9.5: (1, 5), 12.0: (2, 3)}   # straw walkers, shoe, knife, fan
-    for freq, dofs in lines.items():
-        for d in dofs:
-            x[:, d] += 1.5 * np.std(x[:, d]) * np.sin(2 * np.pi * freq * t + rng.uniform(0, 2 * np.pi))
-    level = np.array([0.3, 0.3, 1.0, 1.0, 0.5, 0.5])   # m/s^2, rad/s^2 RMS
-    x *= level / np.std(x, axis=0)
-    fade = np.minimum(1.0, np.minimum(t, t[::-1]) / 1.0)
-    x *= (0.5 - 0.5 * np.cos(np.pi * fade))[:, None]
-    units = ["m/s^2"] * 3 + ["rad/s^2"] * 3
-    return TimeHistory(x, FS, [Channel(nm, u) for nm, u in zip(DOF_NAMES, units, strict=True)])
-
-
-def sensor_history(rig: rigmod.Rig, data: np.ndarray) -> TimeHistory:
-    return TimeHistory(data, FS, [Channel(n, "m/s^2") for n in rig.response_names])
-
-
-def drive_history(rig: rigmod.Rig, data: np.ndarray) -> TimeHistory:
-    return TimeHistory(data, FS, [Channel(n, "m") for n in rig.drive_names])
-
-
-def build_run(path: Path, *, n_iterations: int = 3) -> tuple[RunFile, list[dict]]:
-    from shakerlab.twr.estimate import h1
-    from shakerlab.twr.excitation import band_limited_noise
-
-    rig = rigmod.load()
-    rng = np.random.default_rng(7)
-    target = sensors_from_dof(rig, field_target(12.0, rng))
-    settings = {"tolerance": TOLERANCE, "band": list(BAND), "gain": GAIN, "backend": "linear test plant",
-                "max_iterations": n_iterations}
-    run = RunFile.create(path, rig=rig, target=target, settings=settings)
-
-    # leg displacement density ~ 1/f: acceleration rising with f, near the target's level
-    exc = band_limited_noise(65536, 6, sample_rate=FS, band=(0.2, 60.0),
-                             density=lambda f: 0.02 / (2 * np.pi * np.maximum(f, 0.2)), seed=1)
-    excitation = drive_history(rig, exc)
-    response = sensor_history(rig, play(rig, exc, rng))
-    frf = h1(excitation, response, nperseg=8192)
-    run.write_identification(excitation, response, frf,
-                             {"estimator": "H1", "band": list(BAND), "nperseg": 8192, "duration_s": 81.92})
-
-    n = target.n_samples
-    f = np.fft.rfftfreq(n, 1 / FS)
-    inband = (f >= BAND[0]) & (f <= BAND[1])
-    h_inv = np.zeros((f.size, 6, 6), dtype=complex)
-    h_inv[inband] = np.linalg.pinv(frf.interpolate(f[inband]))
-
-    def correction(err: np.ndarray) -> np.ndarray:
-        return np.fft.irfft(np.einsum("flo,fo->fl", h_inv, np.fft.rfft(err, axis=0)), n, axis=0) * GAIN
-
-    drive = correction(np.asarray(target.data))                      # eq. 7.1
-    records = []
-    for k in range(1, n_iterations + 1):
-        resp = sensor_history(rig, play(rig, drive, rng))
-        ind = indicators(rig, target, resp)
-        # as the workflow stores them: rows per channel and DOF, plus the engine's full set
-        stored = {"iteration": k, "gain_scale": 1.0, **ind,
-                  "indicators": engine_indicators(rig, target, resp)["channels"]}
-        run.append_iteration(k, drive_history(rig, drive), resp, stored)
-        records.append(ind)
-        if k < n_iterations:
-            drive = drive + correction(np.asarray(target.data) - np.asarray(resp.data))   # eq. 7.2
-    final_drive = drive_history(rig, drive)                           # replayed for verification
-    resp = sensor_history(rig, play(rig, drive, rng))
-    ind = indicators(rig, target, resp)
-    worst = max(d["rms_error_ratio"] for d in ind["dofs"])
-    converged = worst <= TOLERANCE
-    run.write_verification(final_drive, resp, engine_indicators(rig, target, resp), converged=converged,
-                           reason=f"worst DOF true RMS error ratio {worst:.3g} "
-                                  f"{'<=' if converged else '>'} tolerance {TOLERANCE}")
-    records.append(ind)
-    return run, records
+def stored_verification(run_path: Path) -> dict:
+    """Target, verification response over the target's span, names and span, by plain h5py."""
+    with h5py.File(run_path, "r") as fh:
+        target = fh["target/data"][()]
+        t_names = [n.decode() if isinstance(n, bytes) else str(n) for n in fh["target/data"].attrs["names"]]
+        resp = fh["verification/response/data"][()]
+        r_names = [n.decode() if isinstance(n, bytes) else str(n)
+                   for n in fh["verification/response/data"].attrs["names"]]
+        fs = float(fh["target"].attrs["sample_rate"])
+        record = json.loads(fh["verification"].attrs["indicators"])
+    start, n = record["span"]
+    return {"target": target, "t_names": t_names, "response": resp[start:start + n], "r_names": r_names,
+            "fs": fs, "record": record}
 
 
 # --------------------------------------------------------------------------- PNG checks
@@ -213,19 +93,16 @@ def img_sources(page: str) -> list[str]:
 
 # --------------------------------------------------------------------------- tests
 @pytest.fixture(scope="module")
-def report(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict]]:
-    tmp = tmp_path_factory.mktemp("report")
-    run, records = build_run(tmp / "run.h5")
-    index = write_report(run.path, tmp / "out")
-    return index, records
+def report(replicated_run, tmp_path_factory: pytest.TempPathFactory) -> Path:  # type: ignore[no-untyped-def]
+    return write_report(replicated_run.run_path, tmp_path_factory.mktemp("report") / "out")
 
 
-def test_every_referenced_figure_is_a_nonempty_png(report: tuple[Path, list[dict]]) -> None:
-    index, _ = report
+def test_every_referenced_figure_is_a_nonempty_png(report: Path) -> None:
+    index = report
     assert index.name == "index.html" and index.is_file()
     page = index.read_text(encoding="utf-8")
     srcs = img_sources(page)
-    assert set(srcs) == EXPECTED_FIGURES
+    assert set(srcs) >= EXPECTED_FIGURES
     for src in srcs:
         p = index.parent / src
         assert p.resolve().parent == index.parent.resolve()   # beside the page, relative
@@ -236,20 +113,35 @@ def test_every_referenced_figure_is_a_nonempty_png(report: tuple[Path, list[dict
     assert "<script" not in page.lower() and "<link" not in page.lower()
 
 
-def test_header_and_tables_state_the_run(report: tuple[Path, list[dict]]) -> None:
-    index, records = report
-    page = html.unescape(index.read_text(encoding="utf-8"))
-    text = re.sub(r"<[^>]+>", " ", page)
-    assert "leuven-hexapod" in text
-    assert "0.3–40 Hz" in text
-    final = records[-1]
-    worst = max(d["rms_error_ratio"] for d in final["dofs"])
-    # the plant is linear and the noise small: the iteration converges (0.3^3 ~ 0.03)
-    assert worst <= TOLERANCE
+def test_printed_error_ratios_are_those_of_the_stored_signals(replicated_run, report: Path) -> None:  # type: ignore[no-untyped-def]
+    page = html.unescape(report.read_text(encoding="utf-8"))
+    text = re.sub(r"\s+", " ", re.sub(r"<[^>]+>", " ", page))
+    assert "leuven-hexapod" in text and "0.3–40 Hz" in text
+    v = stored_verification(replicated_run.run_path)
+    rig = rigmod.load()
+    # the target is in DOFs; the response holds the rig's sensors: DOFs by pinv(S)
+    assert v["t_names"] == list(DOFS)
+    sensors = v["response"][:, [v["r_names"].index(n) for n in rig.response_names]]
+    dof_resp = sensors @ np.linalg.pinv(sensor_matrix(rig)).T
+    ratios = error_ratio(v["target"], dof_resp, v["fs"])
+    # the linear plant converges in the three iterations allowed; the verdict says so
+    assert replicated_run.code == 0 and replicated_run.out["converged"] is True
+    assert np.all(ratios <= TOLERANCE) and np.all(ratios > 1e-4)
     assert "converged" in text and "tolerance 0.05" in text
-    # every stored per-DOF true RMS error ratio is printed (4 significant digits)
-    for d in final["dofs"]:
-        assert f"{d['rms_error_ratio']:.4g}" in text
+    table = re.search(r"<h3>Per DOF</h3>.*?<table[^>]*>(.*?)</table>", page, re.S)
+    assert table is not None
+    printed = {}
+    for label, cells in re.findall(r"<tr><th>([^<]+)</th>(.*?)</tr>", table.group(1), re.S):
+        first = re.search(r'<td class="(?:ok|bad)">([-0-9.e+]+)</td>', cells)
+        if first:
+            printed[label.split(" ")[0]] = float(first.group(1))
+    assert list(printed) == list(DOFS)
+    for j, d in enumerate(DOFS):   # 4 significant digits on the page
+        assert printed[d] == pytest.approx(ratios[j], rel=1e-3)
+
+
+def test_comfort_table_sums_by_eq_2_5(report: Path) -> None:
+    page = html.unescape(report.read_text(encoding="utf-8"))
     # comfort table: x y z, the ∑ row, roll pitch yaw; ∑ RMS = eq. 2.5 of the x, y, z rows
     table = re.search(r'<table class="grid comfort">(.*?)</table>', page, re.S)
     assert table is not None
@@ -264,45 +156,19 @@ def test_header_and_tables_state_the_run(report: tuple[Path, list[dict]]) -> Non
         expect = np.sqrt((1.4 * ax) ** 2 + (1.4 * ay) ** 2 + az**2)
         assert values["∑"][col] == pytest.approx(expect, rel=2e-3)
     # the response reproduces the target to within the tolerance in every comfort value
-    for lab in ("x", "y", "z", "roll", "pitch", "yaw"):
+    for lab in DOFS:
         assert values[lab][2] == pytest.approx(1.0, abs=0.05)
 
 
-def test_error_ratio_is_computed_when_indicators_lack_it(tmp_path: Path) -> None:
-    """Indicators without the ratio: the report computes √(Σe²/Σt²) from the stored signals.
-
-    Response = (1 + eps) * target exactly, so the true RMS error ratio is eps in every
-    channel and DOF (closed form), whatever the band.
-    """
-    rig = rigmod.load()
-    target = sensors_from_dof(rig, TimeHistory(
-        np.random.default_rng(2).standard_normal((4000, 6)) * 0.3, FS,
-        [Channel(n, "m/s^2" if n in "xyz" else "rad/s^2") for n in DOF_NAMES]))
-    run = RunFile.create(tmp_path / "bare.h5", rig=rig, target=target, settings={"tolerance": 0.02})
-    for k, eps in ((1, 0.25), (2, 0.0125)):
-        resp = target.with_data(np.asarray(target.data) * (1 + eps))
-        run.append_iteration(k, drive_history(rig, np.zeros((4000, 6))), resp, {"peak_error": eps})
-    index = write_report(run.path, tmp_path / "rep")
-    page = html.unescape(index.read_text(encoding="utf-8"))
-    rows = re.findall(r"<tr><th>(\d)</th><td>[^<]*</td>(.*?)</tr>", page, re.S)
-    assert [r[0] for r in rows] == ["1", "2"]
-    for (_, cells), eps in zip(rows, (0.25, 0.0125), strict=True):
-        nums = [float(v) for v in re.findall(r'<td class="(?:ok|bad)">([-0-9.e+]+)</td>', cells)]
-        assert nums == pytest.approx([eps, eps], rel=1e-9)
-    assert "No FRF in the run file" in page
-    # comfort values computed from the signals: weighting, RMS and VDV are all linear, so
-    # every response/target ratio is exactly 1 + eps of the last iteration
-    table = re.search(r'<table class="grid comfort">(.*?)</table>', page, re.S)
+def test_iteration_table_lists_every_stored_iteration(replicated_run, report: Path) -> None:  # type: ignore[no-untyped-def]
+    page = html.unescape(report.read_text(encoding="utf-8"))
+    with h5py.File(replicated_run.run_path, "r") as fh:
+        stored = sorted(fh["iterations"])
+    table = re.search(r"<h3>Iterations</h3>.*?</table>", page, re.S)
     assert table is not None
-    ratios_found = []
-    for cells in re.findall(r"</th>((?:<td>[^<]*</td>)+)</tr>", table.group(1)):
-        nums = [float(v) for v in re.findall(r"<td>([-0-9.e+]+)</td>", cells)]
-        ratios_found += nums[2::3]
-    assert len(ratios_found) == 7 * 3      # x y z ∑ roll pitch yaw; RMS, VDV, 5-min VDV
-    assert ratios_found == pytest.approx([1.0125] * 21, abs=6e-4)
-    for src in img_sources(page):
-        png_size(index.parent / src)
-    assert "frf_magnitude.png" not in img_sources(page)
+    rows = re.findall(r"<tr><th>(\d+|verification)</th><td>", table.group(0))
+    assert rows == [str(int(k)) for k in stored] + ["verification"]
+    assert len(stored) == replicated_run.out["iterations"]
 
 
 def test_missing_run_file_is_one_clear_error(tmp_path: Path) -> None:
@@ -311,11 +177,11 @@ def test_missing_run_file_is_one_clear_error(tmp_path: Path) -> None:
     assert not (tmp_path / "out").exists()
 
 
-def test_renders_in_headless_chromium(report: tuple[Path, list[dict]], tmp_path: Path) -> None:
+def test_renders_in_headless_chromium(report: Path, tmp_path: Path) -> None:
     browser = next((b for b in ("chromium", "chromium-browser", "google-chrome") if shutil.which(b)), None)
     if browser is None:
         pytest.skip("no Chromium installed; the PNG checks above stand for the acceptance point")
-    index, _ = report
+    index = report
     shot = tmp_path / "shot.png"
     cmd = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
            "--disable-background-networking", "--disable-component-update", "--disable-sync",

@@ -7,7 +7,7 @@ import pytest
 
 from shakerlab.errors import ShakerlabError, SignalError
 from shakerlab.signals import STANDARD_GRAVITY, Channel, TimeHistory, conversion_factor
-from shakerlab.signals.units import integral_unit, normalize_unit
+from shakerlab.units import integral_unit, normalize_unit
 
 
 def _h() -> TimeHistory:

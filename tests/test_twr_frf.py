@@ -85,7 +85,17 @@ def test_hdf5_round_trip(tmp_path) -> None:
     # the documented layout, read with h5py alone
     with h5py.File(path, "r") as h5:
         assert h5.attrs["format"] == "shakerlab-frf"
-        assert h5["H"].shape == (17, 3, 2) and h5["H"].dtype == np.complex128
+        assert h5["data"].shape == (17, 3, 2) and h5["data"].dtype == np.complex128
+
+
+def test_version_1_files_with_the_matrix_as_H_still_load(tmp_path) -> None:
+    f = np.linspace(1.0, 10.0, 5)
+    data = (np.arange(5 * 2 * 2) + 1j).reshape(5, 2, 2)
+    path = FRF(data, f, ["a", "b"], ["p", "q"]).save(tmp_path / "old.h5")
+    with h5py.File(path, "r+") as h5:       # the layout version 1 wrote
+        h5.move("data", "H")
+        h5.attrs["version"] = 1
+    np.testing.assert_array_equal(FRF.load(path).data, data)
 
 
 def test_load_rejects_foreign_files(tmp_path) -> None:

@@ -64,7 +64,12 @@ def finished_run(tmp_path_factory):
 def test_run_file_opens_with_plain_h5py_and_holds_the_documented_layout(finished_run):
     folder, code = finished_run
     out = json.loads((folder / "out.json").read_text())
-    assert code == (0 if out["converged"] else 1)
+    # three iterations on the simulated hexapod leave the small axes above 5 % (thesis
+    # ch. 7.1.4: the dominant vertical axis makes them hard): exit 1, the worst one named
+    assert code == 1 and out["converged"] is False and out["iterations"] == 3
+    worst = max(out["dofs"] + out["channels"], key=lambda r: r["rms_error_ratio"])
+    assert worst["rms_error_ratio"] > out["tolerance"] == 0.05
+    assert f"worst {worst['name']} at {worst['rms_error_ratio']:.4f} > 0.05" in out["reason"]
     assert isinstance(out["iterations"], int) and out["iterations"] >= 1
     for key in ("channels", "dofs"):
         for row in out[key]:
@@ -78,7 +83,7 @@ def test_run_file_opens_with_plain_h5py_and_holds_the_documented_layout(finished
         assert fh["target/data"].shape[1] == 6
         for key in ("excitation", "response"):
             assert fh[f"identification/{key}/data"].shape[1] == 6
-        assert fh["identification/frf/H"].ndim == 3
+        assert fh["identification/frf/data"].ndim == 3
         its = sorted(fh["iterations"])
         assert len(its) == out["iterations"]
         for k in its:

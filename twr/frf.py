@@ -1,8 +1,8 @@
 """The frequency-response-function data object of the TWR engine.
 
-An :class:`FRF` holds a MIMO frequency response ``H`` as complex data of shape
+An :class:`FRF` holds a MIMO frequency response ``H`` as complex :attr:`FRF.data` of shape
 ``(n_freq, n_out, n_in)`` (python-control indexes ``[out, in]``; the frequency axis
-comes first so that ``H[k]`` is the ``(n_out, n_in)`` matrix of line ``k``), the line
+comes first so that ``data[k]`` is the ``(n_out, n_in)`` matrix of line ``k``), the line
 frequencies in Hz and the input and output channel names and units. Optional
 per-line statistics travel with it: the multiple coherence of each output
 ``(n_freq, n_out)`` and, for multisine estimates, the noise and non-linear-distortion
@@ -15,15 +15,17 @@ output ``z1``; lists, slices or integer positions select a sub-FRF.
 HDF5 layout (:meth:`FRF.save` / :meth:`FRF.load`; written to a temporary file in the
 target directory and moved into place, so a crash never leaves half a file)::
 
-    /                       attrs: format = "shakerlab-frf", version = 1,
+    /                       attrs: format = "shakerlab-frf", version = 2,
                                    metadata (JSON object of strings)
     /frequency              float64 (n_freq,)            Hz, strictly increasing, >= 0
-    /H                      complex128 (n_freq, n_out, n_in)
+    /data                   complex128 (n_freq, n_out, n_in), FRF.data
     /input_names            UTF-8 strings (n_in,)        attrs: units (n_in,)
     /output_names           UTF-8 strings (n_out,)       attrs: units (n_out,)
     /coherence              float64 (n_freq, n_out)      optional, multiple coherence
     /noise_variance         float64 (n_freq, n_out, n_in) optional
     /distortion_variance    float64 (n_freq, n_out, n_in) optional
+
+Version 1 files (the response matrix as ``/H``) are read as well.
 """
 
 from __future__ import annotations
@@ -45,7 +47,9 @@ ComplexArray = NDArray[np.complex128]
 FloatArray = NDArray[np.float64]
 
 FORMAT = "shakerlab-frf"
-VERSION = 1
+VERSION = 2
+#: versions :meth:`FRF.from_hdf5_group` reads -> name of the response dataset
+_DATA_NAME = {1: "H", 2: "data"}
 
 Key = int | str | slice | Sequence[int | str]
 
@@ -388,7 +392,7 @@ class FRF:
         h5.attrs["version"] = VERSION
         h5.attrs["metadata"] = json.dumps(self._metadata, sort_keys=True)
         h5.create_dataset("frequency", data=self._frequencies)
-        h5.create_dataset("H", data=self._data)
+        h5.create_dataset(_DATA_NAME[VERSION], data=self._data)
         str_t = h5py.string_dtype("utf-8")
         d = h5.create_dataset("input_names", data=list(self._input_names), dtype=str_t)
         d.attrs.create("units", list(self._input_units), dtype=str_t)
@@ -424,9 +428,10 @@ class FRF:
         if fmt != FORMAT:
             raise SignalFileError(f"{p}: attribute 'format' is {fmt!r}, not {FORMAT!r}")
         version = int(h5.attrs.get("version", -1))
-        if version != VERSION:
-            raise SignalFileError(f"{p}: FRF format version {version} is not {VERSION}")
-        for key in ("frequency", "H", "input_names", "output_names"):
+        if version not in _DATA_NAME:
+            raise SignalFileError(f"{p}: FRF format version {version} is not one of {sorted(_DATA_NAME)}")
+        data_name = _DATA_NAME[version]
+        for key in ("frequency", data_name, "input_names", "output_names"):
             if key not in h5:
                 raise SignalFileError(f"{p}: dataset {key!r} is missing")
 
@@ -445,7 +450,7 @@ class FRF:
             raise SignalFileError(f"{p}: attribute 'metadata' is not JSON") from None
         try:
             return cls(
-                h5["H"][()], h5["frequency"][()], strings(h5["input_names"]), strings(h5["output_names"]),
+                h5[data_name][()], h5["frequency"][()], strings(h5["input_names"]), strings(h5["output_names"]),
                 input_units=unit_attr(h5["input_names"]), output_units=unit_attr(h5["output_names"]),
                 metadata=meta, **optional,
             )

@@ -23,7 +23,7 @@ the result and printed in every table), channel by channel, with ``e = t - r``:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -172,41 +172,87 @@ class Indicators:
         return bool(np.all(self.rms_ratio <= tolerance))
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-JSON form; arrays as lists keyed by channel."""
+        """Plain-JSON form (what run files store), read back by :meth:`from_dict`.
+
+        Keys are the attribute names; ``band`` is ``band_hz``. Per-channel arrays are
+        ``{channel: value}``; ``psd_error_db`` is ``{channel: [dB per band]}`` with the
+        band edges in ``psd_bands``; the comfort pairs are ``weighted_rms_target`` /
+        ``weighted_rms_response`` and ``vdv_target`` / ``vdv_response``;
+        ``worst_rms_ratio`` and ``overall_rms_ratio`` are the derived scalars (for a
+        reader without shakerlab). Optional values are left out when absent.
+        """
         def per(a: FloatArray) -> dict[str, float]:
             return {n: float(v) for n, v in zip(self.names, a, strict=True)}
 
         out: dict[str, Any] = {
             "band_hz": list(self.band),
-            "channels": list(self.names),
+            "names": list(self.names),
             "units": list(self.units),
             "target_rms": per(self.target_rms),
             "response_rms": per(self.response_rms),
-            "energy_ratio (sum e^2/sum t^2, thesis eq. 7.3)": per(self.energy_ratio),
-            "rms_ratio (sqrt(sum e^2/sum t^2))": per(self.rms_ratio),
-            "response_energy_ratio (sum r^2/sum t^2, thesis eq. 7.4)": per(self.response_energy_ratio),
-            "response_rms_ratio (sqrt(sum r^2/sum t^2))": per(self.response_rms_ratio),
-            "peak_ratio (max|r|/max|t|)": per(self.peak_ratio),
-            "peak_error (max|e|/max|t|)": per(self.peak_error),
-            "psd_error_db": {
-                f"{lo:g}-{hi:g} Hz": per(row)
-                for lo, hi, row in zip(self.psd_bands[:-1], self.psd_bands[1:], self.psd_error_db,
-                                       strict=True)
-            },
+            "energy_ratio": per(self.energy_ratio),
+            "rms_ratio": per(self.rms_ratio),
+            "response_energy_ratio": per(self.response_energy_ratio),
+            "response_rms_ratio": per(self.response_rms_ratio),
+            "peak_ratio": per(self.peak_ratio),
+            "peak_error": per(self.peak_error),
+            "psd_bands": list(self.psd_bands),
+            "psd_error_db": {n: [float(v) for v in self.psd_error_db[:, j]] for j, n in enumerate(self.names)},
+            "wohler_exponent": self.wohler_exponent,
             "worst_rms_ratio": self.worst_rms_ratio,
             "overall_rms_ratio": self.overall_rms_ratio,
         }
         if self.damage_ratio is not None:
-            out[f"damage_ratio (D_r/D_t, rainflow, m={self.wohler_exponent:g})"] = per(self.damage_ratio)
-        if self.weighted_rms is not None and self.weightings is not None:
+            out["damage_ratio"] = per(self.damage_ratio)
+        if self.weightings is not None:
             out["weightings"] = dict(zip(self.names, self.weightings, strict=True))
+        if self.weighted_rms is not None:
             out["weighted_rms_target"] = per(self.weighted_rms[0])
             out["weighted_rms_response"] = per(self.weighted_rms[1])
         if self.vdv is not None:
             out["vdv_target"] = per(self.vdv[0])
             out["vdv_response"] = per(self.vdv[1])
-        out.update(self.extra)
+        if self.extra:
+            out["extra"] = dict(self.extra)
         return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Indicators:
+        """The indicators of a :meth:`to_dict` mapping.
+
+        Raises:
+            SignalError: a key is missing or a channel lacks a value (naming both).
+        """
+        try:
+            names = tuple(str(n) for n in data["names"])
+
+            def arr(key: str) -> FloatArray:
+                values = data[key]
+                return np.array([float(values[n]) for n in names], dtype=np.float64)
+
+            def opt(key: str) -> FloatArray | None:
+                return arr(key) if key in data else None
+
+            psd = data["psd_error_db"]
+            weighted = (arr("weighted_rms_target"), arr("weighted_rms_response")) \
+                if "weighted_rms_target" in data else None
+            vdv = (arr("vdv_target"), arr("vdv_response")) if "vdv_target" in data else None
+            weightings = tuple(str(data["weightings"][n]) for n in names) if "weightings" in data else None
+            lo, hi = data["band_hz"]
+            return cls(
+                band=(float(lo), float(hi)), names=names, units=tuple(str(u) for u in data["units"]),
+                target_rms=arr("target_rms"), response_rms=arr("response_rms"),
+                energy_ratio=arr("energy_ratio"), rms_ratio=arr("rms_ratio"),
+                response_energy_ratio=arr("response_energy_ratio"),
+                response_rms_ratio=arr("response_rms_ratio"), peak_ratio=arr("peak_ratio"),
+                peak_error=arr("peak_error"), psd_bands=tuple(float(e) for e in data["psd_bands"]),
+                psd_error_db=np.array([[float(v) for v in psd[n]] for n in names], dtype=np.float64
+                                      ).reshape(len(names), -1).T,
+                damage_ratio=opt("damage_ratio"), wohler_exponent=float(data.get("wohler_exponent", 5.0)),
+                weightings=weightings, weighted_rms=weighted, vdv=vdv, extra=dict(data.get("extra", {})),
+            )
+        except KeyError as exc:
+            raise SignalError(f"indicators: no value for {exc.args[0]!r}") from None
 
     def table(self, title: str | None = None) -> str:
         """A plain-text table, one row per channel, naming the band."""

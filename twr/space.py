@@ -25,8 +25,8 @@ from numpy.typing import NDArray
 from shakerlab.errors import ReplicationError
 from shakerlab.kinematics import DOF_NAMES, DOF_UNITS, forward, home_lengths, inverse, jacobian
 from shakerlab.sensors import DOF_ACCEL_UNITS, dof_matrix, sensor_matrix
-from shakerlab.signals.units import STANDARD_GRAVITY
 from shakerlab.twr.frf import FRF
+from shakerlab.units import STANDARD_GRAVITY
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig

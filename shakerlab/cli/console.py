@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from shakerlab.workflow import Progress
+from shakerlab.progress import Progress
 
 #: console width off a terminal: wide enough that no table is squeezed
 LOG_WIDTH = 1000

@@ -61,6 +61,7 @@ from shakerlab.cli._common import (
     backend_config,
     write_json,
 )
+from shakerlab.progress import Progress
 
 
 def register(sub: Any) -> None:
@@ -154,8 +155,11 @@ def evaluate_command(args: argparse.Namespace) -> int:
     twr = _twr_options(args.tolerance, args.max_iterations)
     options = backend_config(args)
 
-    def progress(msg: str) -> None:
-        print(f"  {msg}", file=sys.stderr, flush=True)
+    class _Lines(Progress):
+        def stage(self, text: str) -> None:
+            print(f"  {text}", file=sys.stderr, flush=True)
+
+    progress = _Lines()
 
     evaluations = [
         run.evaluate_payload(rig, name, targets, backend=args.backend, backend_options=options,

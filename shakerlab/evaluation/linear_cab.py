@@ -36,15 +36,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from shakerlab.errors import SignalError
+from shakerlab.kinematics import DOF_NAMES
 from shakerlab.signals import Channel, TimeHistory
-from shakerlab.signals.units import STANDARD_GRAVITY
+from shakerlab.units import STANDARD_GRAVITY
 
 if TYPE_CHECKING:
     from shakerlab.simulator.payloads import SuspendedPayload
 
 __all__ = ["DOF_NAMES", "LinearCab"]
 
-DOF_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
 DOF_UNITS: tuple[str, ...] = ("m/s^2", "m/s^2", "m/s^2", "rad/s^2", "rad/s^2", "rad/s^2")
 
 ComplexArray = NDArray[np.complex128]

@@ -29,10 +29,13 @@ from shakerlab.comfort import (
     dof_comfort,
 )
 from shakerlab.errors import SignalError
-from shakerlab.evaluation.thesis import ROWS
 from shakerlab.signals import TimeHistory
 
 __all__ = ["ComfortComparison", "DofRow", "compare_comfort"]
+
+#: row order of the thesis' comfort tables (Tables 3.2, 3.3, 5.2, 7.2) and of ours:
+#: ``sum`` is the combined translational value (eq. 2.5 r.m.s., eq. 3.2 VDV)
+ROWS: tuple[str, ...] = ("x", "y", "z", "sum", "roll", "pitch", "yaw")
 
 #: the thesis' VDV reference duration (Tables 3.2, 3.3, 5.2, 7.2), s
 VDV_REFERENCE: float = 300.0
@@ -44,7 +47,8 @@ def _finite(v: float) -> float | None:
 
 @dataclass(frozen=True)
 class DofRow:
-    """One row of Table 7.2: weighted r.m.s. and 5-minute VDV at input and output."""
+    """One row of an in/out comfort table (thesis Tables 5.2 and 7.2, and ours): weighted
+    r.m.s. and 5-minute VDV of one DOF (or ``sum``) at the input and the output."""
 
     dof: str
     rms_in: float

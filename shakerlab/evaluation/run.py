@@ -26,7 +26,7 @@ its end zones; on hardware it is the measured cab.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -37,6 +37,7 @@ from shakerlab.errors import EvaluationError, ReplicationError, SignalError
 from shakerlab.evaluation.linear_cab import DOF_NAMES, DOF_UNITS, LinearCab
 from shakerlab.evaluation.results import ComfortComparison, compare_comfort
 from shakerlab.evaluation.transmissibility import Peak, Transmissibility, transmissibility
+from shakerlab.progress import Progress
 from shakerlab.signals import Channel, TimeHistory
 
 if TYPE_CHECKING:
@@ -61,7 +62,6 @@ FloatArray = NDArray[np.float64]
 #: Hz, where the vertical transmissibility peak is looked for (air springs near 2 Hz,
 #: rubber mounts near 15 Hz; below the platform's first mode)
 PEAK_BAND: tuple[float, float] = (0.5, 30.0)
-Progress = Callable[[str], None]
 
 
 # --------------------------------------------------------------------------- records
@@ -340,19 +340,20 @@ def evaluate_response(
 
 
 def _replicate(
-    rig: Rig, backend: RigInterface, target: TimeHistory, options: dict[str, Any], progress: Progress
+    rig: Rig, backend: RigInterface, target: TimeHistory, options: dict[str, Any], progress: Progress,
+    prefix: str = "",
 ) -> tuple[TimeHistory, slice, dict[str, Any]]:
     """TWR of ``target`` on ``backend``; the verification play, its span, a summary."""
     from shakerlab.twr.iteration import Replication
 
     rep = Replication(rig, backend, target, **options)
-    progress("identify")
+    progress.stage(f"{prefix}identify")
     rep.identify()
     last = None
     for result in rep.iterate():
         last = result
-        progress(f"iteration {result.iteration}: worst true RMS error ratio "
-                 f"{result.indicators.worst_rms_ratio:.4f}")
+        progress.stage(f"{prefix}iteration {result.iteration}: worst true RMS error ratio "
+                       f"{result.indicators.worst_rms_ratio:.4f}")
     if last is None:
         raise ReplicationError("the replication played no iteration")
     ver = rep.verify()
@@ -403,12 +404,12 @@ def evaluate_payload(
             dynamics; input and output are still both recorded).
         transmissibility_run: also measure the vertical transmissibility with a random
             vertical excitation.
-        progress: called with a short message at each step.
+        progress: told a short message at each step (:meth:`Progress.stage`).
     """
     from shakerlab.drivers import open_backend
     from shakerlab.simulator.payloads import build_payload
 
-    say = progress or (lambda _msg: None)
+    say = (progress or Progress()).stage
     if mode not in ("twr", "open-loop"):
         raise EvaluationError(f"evaluation mode {mode!r} is not 'twr' or 'open-loop'")
     payload = build_payload(rig, payload_name)
@@ -437,10 +438,8 @@ def evaluate_payload(
             say(f"{payload_name}: {'replicating' if mode == 'twr' else 'playing'} {label}")
             try:
                 if mode == "twr":
-                    def step(msg: str, lb: str = label) -> None:
-                        say(f"{payload_name} {lb}: {msg}")
-
-                    record, span, summary = _replicate(rig, rig_if, target, dict(twr or {}), step)
+                    record, span, summary = _replicate(rig, rig_if, target, dict(twr or {}),
+                                                       progress or Progress(), f"{payload_name} {label}: ")
                 else:
                     dofs = target if set(DOF_NAMES) <= set(target.names) else platform_dofs(rig, target)
                     record = _play(rig_if, platform_drive(rig, target_poses(dofs)))

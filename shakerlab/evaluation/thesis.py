@@ -17,15 +17,17 @@ shakerlab is fitted to them except where a docstring says so.
 
 Rows are ``x y z sum roll pitch yaw`` (``sum``: eq. 2.5 for r.m.s., eq. 3.2 for VDV).
 A few printed values are inconsistent with their neighbours (Table 5.2 pitch VDV "in"
-of harvesting reads 2.4105 where Table 3.2 has 2.1405 for the same signal; Table 3.2's
-sum r.m.s. of X reads 1.0277 where eq. 2.5 gives 1.0175): they are kept as printed.
+of harvesting reads 2.4105 where Table 3.2 has 2.1405 for the same signal; Table 3.3's
+sum r.m.s. rows are computed without eq. 2.5's factors 1.4 on x and y): they are kept
+as printed.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 from types import MappingProxyType
+
+from shakerlab.evaluation.results import ROWS, DofRow
 
 __all__ = [
     "AIR_SPRING_PEAKS",
@@ -35,11 +37,7 @@ __all__ = [
     "TABLE_5_2",
     "TABLE_7_2",
     "TABLE_7_2_CONDITIONS",
-    "ThesisRow",
 ]
-
-#: row order of the thesis' comfort tables
-ROWS: tuple[str, ...] = ("x", "y", "z", "sum", "roll", "pitch", "yaw")
 
 #: how the thesis labels the rows
 ROW_LABELS: Mapping[str, str] = MappingProxyType({
@@ -48,29 +46,9 @@ ROW_LABELS: Mapping[str, str] = MappingProxyType({
 })
 
 
-@dataclass(frozen=True)
-class ThesisRow:
-    """One DOF row of an in/out table: weighted r.m.s. and 5-minute VDV."""
-
-    rms_in: float
-    rms_out: float
-    vdv_in: float
-    vdv_out: float
-
-    @property
-    def rms_attenuation(self) -> float:
-        """``1 - rms_out / rms_in``, fraction (negative: amplification)."""
-        return 1.0 - self.rms_out / self.rms_in
-
-    @property
-    def vdv_attenuation(self) -> float:
-        """``1 - vdv_out / vdv_in``, fraction (negative: amplification)."""
-        return 1.0 - self.vdv_out / self.vdv_in
-
-
-def _table(rows: Mapping[str, tuple[float, float, float, float]]) -> Mapping[str, ThesisRow]:
+def _table(rows: Mapping[str, tuple[float, float, float, float]]) -> Mapping[str, DofRow]:
     assert tuple(rows) == ROWS
-    return MappingProxyType({k: ThesisRow(*v) for k, v in rows.items()})
+    return MappingProxyType({k: DofRow(k, *v) for k, v in rows.items()})
 
 
 def _single(rms: tuple[float, ...], vdv: tuple[float, ...]) -> Mapping[str, tuple[float, float]]:
@@ -102,7 +80,7 @@ TABLE_3_3: Mapping[str, Mapping[str, tuple[float, float]]] = MappingProxyType({
 })
 
 #: Table 5.2, linear model of the air-spring cab: condition -> row -> in/out
-TABLE_5_2: Mapping[str, Mapping[str, ThesisRow]] = MappingProxyType({
+TABLE_5_2: Mapping[str, Mapping[str, DofRow]] = MappingProxyType({
     "X": _table({
         "x": (0.1007, 0.0743, 0.5421, 0.3890),
         "y": (0.1025, 0.0703, 0.5670, 0.3695),
@@ -133,7 +111,7 @@ TABLE_5_2: Mapping[str, Mapping[str, ThesisRow]] = MappingProxyType({
 })
 
 #: Table 7.2, prototype cab suspension on the shaker: condition -> row -> in/out
-TABLE_7_2: Mapping[str, Mapping[str, ThesisRow]] = MappingProxyType({
+TABLE_7_2: Mapping[str, Mapping[str, DofRow]] = MappingProxyType({
     "IX": _table({
         "x": (0.0869, 0.1040, 0.4228, 0.4540),
         "y": (0.0930, 0.0895, 0.4490, 0.4395),

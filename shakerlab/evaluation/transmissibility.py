@@ -25,11 +25,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shakerlab.errors import SignalError
+from shakerlab.kinematics import DOF_NAMES
 from shakerlab.signals import TimeHistory
 
 __all__ = ["Peak", "Transmissibility", "peak", "transmissibility"]
 
-DOF_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ from typing import Any
 from shakerlab import atomic as _atomic
 from shakerlab.errors import Fix, SignalFileError
 from shakerlab.signals.history import TimeHistory
-from shakerlab.signals.units import is_known_unit, known_units
+from shakerlab.units import is_known_unit, known_units
 
 __all__ = ["FORMATS", "atomic_path", "format_for", "read", "write"]
 
@@ -88,7 +88,7 @@ def read(
         keep_header: keep the file's header keys that shakerlab does not interpret in
             ``history.metadata`` (RPC III); other formats always keep their metadata.
         strict_units: refuse a channel whose unit shakerlab cannot convert (see
-            :mod:`shakerlab.signals.units`); by default any unit string is accepted
+            :mod:`shakerlab.units`); by default any unit string is accepted
             and kept as written (known aliases such as ``m/s2`` are not rewritten).
         options: format-specific read options (see each module).
 

@@ -17,7 +17,7 @@ from shakerlab.signals.conditioning import (
     trim,
 )
 from shakerlab.signals.history import Channel, TimeHistory
-from shakerlab.signals.units import (
+from shakerlab.units import (
     STANDARD_GRAVITY,
     conversion_factor,
     is_known_unit,

@@ -17,7 +17,7 @@ import scipy.signal
 
 from shakerlab.errors import SignalError
 from shakerlab.signals.history import Channel, TimeHistory
-from shakerlab.signals.units import integral_unit
+from shakerlab.units import integral_unit
 
 __all__ = [
     "concatenate",

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from shakerlab.errors import SignalError
-from shakerlab.signals.units import conversion_factor, normalize_unit
+from shakerlab.units import conversion_factor, normalize_unit
 
 __all__ = ["Channel", "TimeHistory"]
 
@@ -297,7 +297,7 @@ class TimeHistory:
 
         Only pure scale conversions between units of one quantity are done
         (``g`` <-> ``m/s^2`` with g = 9.80665 m/s^2, ``mm`` <-> ``m``, ``deg`` <-> ``rad``,
-        ...; see :mod:`shakerlab.signals.units`).
+        ...; see :mod:`shakerlab.units`).
 
         Raises:
             SignalError: naming the channel, when its unit or ``unit`` is unknown or
