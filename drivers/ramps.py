@@ -29,6 +29,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from shakerlab.windows import half_cosine_window
+
 FloatArray = NDArray[np.float64]
 
 #: peak |s'| and |s''| of the minimum-jerk polynomial s(u) = 10u^3 - 15u^4 + 6u^5 on [0, 1]
@@ -131,12 +133,8 @@ def ramp_from_home(
 def taper_window(n: int, n_fade: int) -> FloatArray:
     """``(n,)`` half-cosine fade-in over the first ``n_fade`` samples and fade-out over the last.
 
-    Samples 0 and n-1 are exactly 0; the plateau is exactly 1.
+    Samples 0 and n-1 are exactly 0; the plateau is exactly 1 (:func:`shakerlab.windows.half_cosine_window`;
+    a fade longer than half the drive is shortened to half of it).
     """
-    w = np.ones(n)
-    k = min(int(n_fade), n // 2)
-    if k > 0:
-        ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(k) / k)
-        w[:k] = ramp
-        w[n - k:] = ramp[::-1]
-    return w
+    k = max(0, min(int(n_fade), n // 2))
+    return half_cosine_window(n, k)

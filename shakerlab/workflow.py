@@ -158,16 +158,17 @@ def default_target() -> TimeHistory:
     return io.read(bundled_target(DEFAULT_CONDITION))
 
 
-def make_options(*, tolerance: float = 0.05, max_iterations: int = 6, seed: int = 0,
+def make_options(*, tolerance: float = 0.05, max_iterations: int = 6, phase_seed: int = 0,
                  **overrides: Any) -> ReplicationOptions:
-    """Replication options from the CLI's knobs (tolerance, iterations, seed) plus overrides."""
+    """Replication options from the CLI's knobs (tolerance, iterations, the identification's
+    ``phase_seed``: the CLI's ``--seed``) plus overrides."""
     from dataclasses import replace
 
     from shakerlab.twr.iteration import ReplicationOptions
 
     base = ReplicationOptions()
     stop = replace(base.stop, tolerance=tolerance, max_iterations=max_iterations)
-    ident = replace(base.identification, seed=seed)
+    ident = replace(base.identification, phase_seed=phase_seed)
     try:
         return replace(base, stop=stop, identification=ident, **overrides)
     except TypeError as exc:
@@ -189,6 +190,9 @@ def options_from_dict(data: dict[str, Any]) -> ReplicationOptions:
         if key == "stop":
             value = StopCriteria(**value)
         elif key == "identification":
+            value = dict(value)
+            if "seed" in value:          # run files before the phase seed had its own name
+                value["phase_seed"] = value.pop("seed")
             value = IdentificationOptions(**value)
         elif isinstance(value, list):
             value = tuple(value)

@@ -144,7 +144,8 @@ class IdentificationOptions:
             line is left to be identified from the rig's non-linear distortions alone.
         envelope_margin: excitation is scaled down until it uses at most this share of
             stroke, velocity and acceleration.
-        seed: random-phase / noise seed.
+        phase_seed: seed of the multisine phases (or of the noise excitation); the
+            backend's sensor-noise seed is the backend's own ``seed``.
     """
 
     kind: str = "multisine"
@@ -160,7 +161,7 @@ class IdentificationOptions:
     level: float = 1.0
     floor: float = 0.2
     envelope_margin: float = 0.9
-    seed: int = 0
+    phase_seed: int = 0
 
     def __post_init__(self) -> None:
         _check(self.kind in ("multisine", "noise"), f"identification kind {self.kind!r} is not 'multisine' or 'noise'")
@@ -963,7 +964,7 @@ class Replication:
         h_model = self._model_on(previous, f_psd)
         hinv = pseudo_inverse(h_model, rcond=self.options.rcond, output_weights=self.weights)
         density = shaped_density(s_tt, hinv)                  # (n_f, n_in) on the Welch grid
-        seed = io.seed + 7919 * step
+        seed = io.phase_seed + 7919 * step
         n_in = len(self.space.drive_names)
         if io.kind == "multisine":
             def dens(f: FloatArray) -> FloatArray:

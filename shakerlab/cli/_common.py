@@ -35,7 +35,9 @@ def add_backend_arguments(parser: Any, *, payload: bool = True) -> None:
     the command names the simulated payload itself)."""
     parser.add_argument("--backend", default="sim",
                         help="rig backend: sim (default), can, serial, remote, model")
-    parser.add_argument("--seed", type=int, default=0, help="simulator noise seed (sim and virtual devices)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="random seed: the simulated rig's sensor noise (sim, model and virtual devices) "
+                             "and, for replicate/identify, the multisine phases of the identification")
     if payload:
         parser.add_argument("--payload", default=None,
                             help="simulated payload (default: the rig file's rigid payload; e.g. cab-air-springs)")

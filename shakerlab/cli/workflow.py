@@ -94,7 +94,8 @@ def _options(args: argparse.Namespace) -> Any:
         extra["space"] = args.space
     if args.band:
         extra["band"] = tuple(args.band)
-    return make_options(tolerance=args.tolerance, max_iterations=args.max_iterations, seed=args.seed, **extra)
+    return make_options(tolerance=args.tolerance, max_iterations=args.max_iterations, phase_seed=args.seed,
+                        **extra)
 
 
 def _target(args: argparse.Namespace) -> Any:

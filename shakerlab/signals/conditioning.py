@@ -18,6 +18,7 @@ import scipy.signal
 from shakerlab.errors import SignalError
 from shakerlab.signals.history import Channel, TimeHistory
 from shakerlab.units import integral_unit
+from shakerlab.windows import half_cosine_window
 
 __all__ = [
     "concatenate",
@@ -267,13 +268,7 @@ def taper(history: TimeHistory, fade_in: float, fade_out: float | None = None) -
             f"fade-in {fade_in!r} s + fade-out {fade_out!r} s exceed the record "
             f"({history.duration:g} s)"
         )
-    w = np.ones(history.n_samples)
-    if n_in:
-        w[:n_in] = 0.5 * (1.0 - np.cos(np.pi * np.arange(n_in) / n_in))
-    if n_out:
-        w[history.n_samples - n_out :] = 0.5 * (
-            1.0 - np.cos(np.pi * np.arange(n_out - 1, -1, -1) / n_out)
-        )
+    w = half_cosine_window(history.n_samples, n_in, n_out)
     return history.with_data(history.data * w[:, None])
 
 
