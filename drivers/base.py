@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shakerlab.drivecheck import check_envelope, drive_setpoints
+from shakerlab.drivecheck import check_envelope, playable_setpoints
 from shakerlab.drivers.errors import DriveRejectedError, RigInterfaceError, RigStateError
 from shakerlab.errors import ShakerlabError
 
@@ -224,13 +224,11 @@ class RigInterface(ABC):
         Raises:
             DriveRejectedError: channels, rate, units, empty, NaN/inf, or the envelope.
         """
+        # from rest at home, as the stream will play it: refused here, before the rig moves
         try:
-            setpoints = drive_setpoints(self.rig, drive)
+            return playable_setpoints(self.rig, drive, margin=self.envelope_margin)
         except ShakerlabError as exc:
             raise DriveRejectedError(str(exc)) from None
-        # from rest at home, as the stream will play it: refused here, before the rig moves
-        self.check_envelope(np.vstack([np.zeros((1, 6)), setpoints]), what="drive (from rest at home)")
-        return setpoints
 
     def check_envelope(self, setpoints: FloatArray, what: str = "drive") -> None:
         """Refuse ``(n, 6)`` setpoints that leave stroke, velocity or acceleration limits

@@ -303,12 +303,5 @@ def serve_backend(backend_name: str, rig: Any, *, config: dict[str, Any] | None 
     return RigServer(backend, **server_options)
 
 
-def bench_server(*, quick: bool = True) -> dict[str, Any]:
-    """Loopback figures of a ``sim``-backed server (:func:`shakerlab.drivers.serverbench.bench_server`)."""
-    from shakerlab.drivers.serverbench import bench_server as run
-
-    return run(quick=quick)
-
-
-__all__ = ["DEFAULT_BIND", "RigServer", "bench_server", "default_telemetry_bind", "is_loopback_endpoint",
+__all__ = ["DEFAULT_BIND", "RigServer", "default_telemetry_bind", "is_loopback_endpoint",
            "parse_tcp_endpoint", "serve_backend", "supervised"]

@@ -83,6 +83,21 @@ def check_envelope(rig: Rig, setpoints: NDArray[np.float64], *, what: str = "dri
     report.raise_if_violated(what)
 
 
+def playable_setpoints(rig: Rig, drive: TimeHistory, *, margin: float = 1.0) -> NDArray[np.float64]:
+    """The drive's ``(n, 6)`` setpoints once it fits the rig and stays in the envelope from
+    rest at home (as a stream plays it): what every rig interface checks before it moves
+    (``margin`` as in :func:`check_envelope`).
+
+    Raises:
+        DriveMismatchError: channels, rate, units or an empty drive.
+        EnvelopeError: NaN or inf, or a leg leaves the envelope.
+    """
+    setpoints = drive_setpoints(rig, drive)
+    check_envelope(rig, np.vstack([np.zeros((1, 6)), setpoints]), what="drive (from rest at home)",
+                   margin=margin)
+    return setpoints
+
+
 @dataclass(frozen=True)
 class DriveCheck:
     setpoints: NDArray[np.float64]      #: (n, 6) m

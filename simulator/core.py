@@ -267,12 +267,16 @@ def simulate(rig: Rig, drive: TimeHistory, *, payload: str | None = None, seed: 
     Raises:
         DriveRejectedError: the drive does not fit the rig.
     """
+    from shakerlab.drivecheck import playable_setpoints
+    from shakerlab.drivers.errors import DriveRejectedError
+    from shakerlab.errors import ShakerlabError
     from shakerlab.signals import TimeHistory
-    from shakerlab.simulator.backend import SimulatorBackend
 
-    backend = SimulatorBackend(rig, payload=payload, seed=seed)
-    setpoints = backend.validate_drive(drive)
-    sim = backend.simulator
+    try:
+        setpoints = playable_setpoints(rig, drive)
+    except ShakerlabError as exc:
+        raise DriveRejectedError(str(exc)) from None
+    sim = Simulator(rig, payload=payload, seed=seed)
     out = sim.step(setpoints)
     chans = sim.output_channels(auxiliary=auxiliary)
     md_ = dict(drive.metadata)
