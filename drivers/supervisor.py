@@ -397,10 +397,6 @@ def _backend_payload(inner: RigInterface) -> str | None:
     return None
 
 
-#: the name the rig server looks for (``shakerlab.drivers.server.supervised``)
-Supervisor = SupervisedRig
-
-
 def supervise(backend: RigInterface, **options: Any) -> SupervisedRig:
     """``backend`` behind a :class:`SupervisedRig` (returned as is when it already is one)."""
     if isinstance(backend, SupervisedRig):

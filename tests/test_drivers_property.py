@@ -158,6 +158,19 @@ def test_legs_never_leave_their_limits(backend: Observed, data: np.ndarray) -> N
     event(check(backend, data))
 
 
+@pytest.mark.parametrize(("freq", "amp", "legs"), [(1.0, 0.02, np.ones(6)), (3.0, 0.01, ANTI),
+                                                   (8.0, 0.002, np.ones(6)), (15.0, 0.0005, ANTI)])
+def test_drives_well_inside_the_envelope_are_played(backend: Observed, freq: float, amp: float,
+                                                    legs: np.ndarray) -> None:
+    # the property above would also hold if every drive were refused: a windowed sine at a
+    # fraction of every limit (velocity 2 pi f a <= 0.19 m/s of 0.76, no rotation
+    # resonance excited) must be played, its legs within the limits
+    data = (amp * np.sin(2 * np.pi * freq * t_) * HANN)[:, None] * legs
+    assert check(backend, data) == "played"
+    px, _ = backend.peaks()
+    assert np.max(px) > 0.2 * amp      # it moved
+
+
 def test_nan_and_inf_blocks_are_refused_before_sending(backend: Observed) -> None:
     backend.reset()
     block = np.zeros((40, 6))

@@ -14,7 +14,7 @@ from shakerlab.drivers import (
 )
 from shakerlab.drivers import cia408 as c4
 from shakerlab.drivers.canbus import CanRig, bus_config
-from shakerlab.drivers.supervisor import SupervisedRig, Supervisor, supervise
+from shakerlab.drivers.supervisor import SupervisedRig, supervise
 from shakerlab.signals import Channel, TimeHistory
 
 
@@ -67,8 +67,9 @@ def test_prediction_refuses_a_resonant_drive_before_anything_moves(rig) -> None:
         with pytest.raises(DriveRejectedError, match=r"rig model predicts the legs leave their limits: leg \d"):
             r.play(th(rig, sp))
         assert r.inner.physics.samples == before and r.state is RigState.ARMED
-        # with prediction off the supervisor would have let it through to the rig
-        assert SupervisedRig(r.inner, predict=False).predict is False
+        # the refusal is the prediction's: without it the same drive passes every other check
+        full, n_in, n_out = SupervisedRig(r.inner, predict=False).prepare(th(rig, sp))
+        assert full.shape == (800 + n_in + n_out, 6) and r.inner.physics.samples == before
 
 
 def test_exception_in_a_stream_leaves_no_valve_active(rig) -> None:  # type: ignore[no-untyped-def]
@@ -107,7 +108,7 @@ def test_registry_defaults(rig) -> None:  # type: ignore[no-untyped-def]
     assert not isinstance(open_backend("sim", rig), SupervisedRig)
     s = open_backend("sim", rig, supervised=True, fade="none")
     assert isinstance(s, SupervisedRig) and s.fade == "none"
-    assert supervise(s) is s and Supervisor is SupervisedRig
+    assert supervise(s) is s
     with pytest.raises(TypeError, match="supervisor options"):
         open_backend("sim", rig, supervised=False, fade="none")
     with pytest.raises(RigInterfaceError, match="fade"):
