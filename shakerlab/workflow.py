@@ -228,12 +228,9 @@ def check_reach(rep: Replication) -> None:
     its level is computed through the rig file's nominal model
     (:meth:`shakerlab.twr.space.Space.prior`: servo lag, rigid platform, tilted gravity)
     and checked against the envelope, as the engine checks every drive. The margin is
-    there because the nominal model is not the rig: on the simulated Leuven rig, XVIII at
-    2x its level gives an initial drive 1 % over a leg's velocity limit on the nominal
-    model at full level and one within it on the identified model. Measured there: the
-    bundled targets pass up to 2.5x their level (IX, XIV) and 2x (XVIII); IX at 3x and
-    XVIII at 2.5x are refused, and the engine refuses them too after identification
-    (its initial drive 7 % and 0.5 % over a leg's velocity limit).
+    there because the nominal model is not the rig: a target near the limit may pass on
+    the identified model and not on the nominal one (the README's "The TWR engine's
+    defaults" gives the levels measured on the simulated Leuven rig).
 
     Raises:
         ReplicationError: naming the leg, the limit, the excess and the time in the target.

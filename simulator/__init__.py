@@ -10,10 +10,10 @@ The model is documented in :mod:`shakerlab.simulator.model` (right-hand side),
 :mod:`~shakerlab.simulator.integrate` (controllers, RK4, sensor chain),
 :mod:`~shakerlab.simulator.sensors` and :mod:`~shakerlab.simulator.design` (inner-loop design).
 
-Key numbers for the bundled rig: RK4 at the 4 kHz controller rate (``substeps`` for more),
-real-time factor about 130 (CPU time; :func:`shakerlab.simulator.bench.bench_simulator`);
-inner loops Kp = 40 /m with dynamic pressure feedback, design bandwidth 9.5 Hz (simulated
-9.8 Hz mean over the legs); accelerometer noise 20 ug/sqrt(Hz) (rig file, assumed; see
+Key numbers for the bundled rig: RK4 at the 4 kHz controller rate (``substeps`` for more;
+its speed is measured by :func:`shakerlab.simulator.bench.bench_simulator`, the README
+gives it); inner loops Kp = 40 /m with dynamic pressure feedback, design bandwidth 9.5 Hz;
+accelerometer noise 20 ug/sqrt(Hz) (rig file, assumed; see
 :mod:`~shakerlab.simulator.sensors`); cab mounts at (+-0.55, +-0.45, 0.075) m on the
 platform (:mod:`~shakerlab.simulator.payloads`).
 """

@@ -1,6 +1,6 @@
 """Simulator benchmark for ``shakerlab bench``: real-time factor of the nominal rig.
 
-The goal (issue 4): 81.92 s of the nominal rig (800 Hz I/O, 4 kHz controllers, RK4 at
+The goal: 81.92 s of the nominal rig (800 Hz I/O, 4 kHz controllers, RK4 at
 4 kHz) in <= 1 s on one core, i.e. a real-time factor >= 80. The drive is a broadband
 random heave-pitch-roll motion at the thesis' level. Timing is the best of several runs
 (the machine is shared), both wall-clock and process CPU time; numba compilation is

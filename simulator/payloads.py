@@ -380,7 +380,7 @@ register_payload("cab-air-springs", _cab_air_springs)
 
 
 # --------------------------------------------------------------------------- evaluation variants
-# Added for `shakerlab evaluate` (issue 9): the thesis' other cab mounts, same cab and mount
+# For `shakerlab evaluate`: the thesis' other cab mounts, same cab and mount
 # positions. The 2 l parameters come from shakerlab.evaluation.airspring.fit_mount (see there).
 AIR_SPRING_KSA_2L = 15.30e3                         # N/m k_SA with a 2 l volume (fitted, see below)
 AIR_SPRING_D_2L = 0.1964                            # s, D with a 2 l volume (fitted)

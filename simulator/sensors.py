@@ -35,7 +35,7 @@ from shakerlab.units import STANDARD_GRAVITY
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
 
-#: g/sqrt(Hz): the quietest accelerometer noise the simulator accepts (issue 4)
+#: g/sqrt(Hz): the quietest accelerometer noise the simulator accepts
 MIN_NOISE_DENSITY = 10e-6
 #: order of the anti-alias Butterworth low-pass (assumed; a typical DAQ front end)
 ANTI_ALIAS_ORDER = 4

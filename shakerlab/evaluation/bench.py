@@ -54,7 +54,7 @@ def bench_evaluation(quick: bool = False) -> dict[str, Any]:
             "value": f"{z.vdv_in:.3f} -> {z.vdv_out:.3f}", "unit": "m/s^1.75",
             "goal": f"thesis T7.2 {th.vdv_in:.2f} -> {th.vdv_out:.2f}"}
         thesis_att = f"thesis T7.2 {100 * th.vdv_attenuation:.0f} %"
-        if t.label == "IX":          # issue 9: the 0.6 l cab halves the harvesting VDV at least
+        if t.label == "IX":          # the goal: the 0.6 l cab halves the harvesting VDV at least
             goal, ok = f">= 50 % ({thesis_att})", z.vdv_attenuation >= 0.5
         else:                        # the end zones: well short of the linear prediction
             goal, ok = f">= 20 points below linear ({thesis_att})", zl.vdv_attenuation - z.vdv_attenuation >= 0.2
