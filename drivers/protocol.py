@@ -49,14 +49,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shakerlab.drivers.errors import (
-    DriveRejectedError,
-    EmergencyStopError,
-    RigFaultError,
-    RigInterfaceError,
-    RigStateError,
-    RigTimeoutError,
-)
+from shakerlab.drivers import errors as _errors
+from shakerlab.drivers.errors import RigInterfaceError
 
 FloatArray = NDArray[np.float64]
 
@@ -110,8 +104,9 @@ class ServerConfigError(RigInterfaceError, ValueError):
 ERROR_TYPES: dict[str, type[RigInterfaceError]] = {
     cls.__name__: cls
     for cls in (
-        RigInterfaceError, RigStateError, DriveRejectedError, RigTimeoutError, RigFaultError,
-        EmergencyStopError, ProtocolError, ProtocolVersionError, LeaseError, AuthenticationError,
+        RigInterfaceError, _errors.RigStateError, _errors.DriveRejectedError, _errors.RigTimeoutError,
+        _errors.RigFaultError, _errors.EmergencyStopError, ProtocolError, ProtocolVersionError,
+        LeaseError, AuthenticationError,
         ServerConfigError,
     )
 }

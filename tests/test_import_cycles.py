@@ -2,7 +2,7 @@
 
 The import graph is read with the standard library's ``ast`` from the source tree, mapped
 to installed module names through ``[tool.setuptools]`` of ``pyproject.toml`` (drivers/ is
-``shakerlab.drivers``, ...). Imports inside functions count; those under ``if
+``shakerlab.drivers``, ...; ``tools/typecheck.py``'s layout). Imports inside functions count; those under ``if
 TYPE_CHECKING:`` do not (they never run). ``from package import name`` depends on the
 submodule ``package.name`` when there is one, else on the package itself.
 """
@@ -10,23 +10,21 @@ submodule ``package.name`` when there is one, else on the package itself.
 from __future__ import annotations
 
 import ast
-import tomllib
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def modules() -> dict[str, Path]:
-    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    package_dir: dict[str, str] = cfg["package-dir"]
+    """Installed module name -> source file, through tools/typecheck.py's layout."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    try:
+        import typecheck
+    finally:
+        sys.path.pop(0)
     out: dict[str, Path] = {}
-    for pkg in cfg["packages"]:
-        parts = pkg.split(".")
-        src = ROOT.joinpath(*parts)
-        for i in range(len(parts), 0, -1):
-            if ".".join(parts[:i]) in package_dir:
-                src = ROOT.joinpath(package_dir[".".join(parts[:i])], *parts[i:])
-                break
+    for pkg, src in typecheck.layout().items():
         for f in src.glob("*.py"):
             out[pkg if f.stem == "__init__" else f"{pkg}.{f.stem}"] = f
     return out

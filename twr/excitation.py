@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from shakerlab.errors import SignalError
+from shakerlab.windows import half_cosine_window
 
 __all__ = [
     "MultisineSet",
@@ -65,15 +66,19 @@ def band_lines(period: int, sample_rate: float, band: tuple[float, float]) -> ND
 
 
 def fade_window(n: int, n_fade_in: int, n_fade_out: int | None = None) -> FloatArray:
-    """``(n,)`` ones with half-cosine ramps: sample 0 and sample ``n-1`` are 0."""
+    """``(n,)`` ones with half-cosine ramps: sample 0 and sample ``n-1`` are 0.
+
+    The fade-in is :func:`shakerlab.windows.half_cosine_window`'s; the fade-out of ``k``
+    samples is its ramp of ``k + 1`` samples reversed, from 1 down, with the last sample
+    set to 0 (one sample later than the mirror image of the fade-in), as the excitation and
+    the engine's records have always been faded.
+    """
     n_fade_out = n_fade_in if n_fade_out is None else n_fade_out
     if n_fade_in < 0 or n_fade_out < 0 or n_fade_in + n_fade_out > n:
         raise SignalError(f"fades {n_fade_in}+{n_fade_out} samples do not fit {n} samples")
-    w = np.ones(n)
-    if n_fade_in:
-        w[:n_fade_in] = 0.5 * (1.0 - np.cos(np.pi * np.arange(n_fade_in) / n_fade_in))
+    w = half_cosine_window(n, n_fade_in, 0)
     if n_fade_out:
-        w[n - n_fade_out:] = 0.5 * (1.0 - np.cos(np.pi * np.arange(n_fade_out, 0, -1) / n_fade_out))
+        w[n - n_fade_out:] = half_cosine_window(n_fade_out + 1, n_fade_out, 0)[::-1][:n_fade_out]
         w[-1] = 0.0
     return w
 
