@@ -162,7 +162,7 @@ class CanRig(RigInterface):
             virtual: the virtual valve's own when the rig file names none).
         sdo_timeout: s an SDO request may wait for its response (canopen's default is 0.3 s).
         valve_network: virtual only: the factory of the valve devices, called like
-            :class:`~.virtual.VirtualValveNetwork` (tests plug an independent emulation in).
+            :class:`~.virtual_valves.VirtualValveNetwork` (tests plug an independent emulation in).
     """
 
     name = "can"
@@ -441,11 +441,11 @@ class CanRig(RigInterface):
         return self.daq_port
 
     def _start_virtual(self) -> None:
-        from shakerlab.drivers.virtual import VirtualDaq, VirtualPhysics, VirtualValveNetwork
+        from shakerlab.drivers.virtual_daq import start_virtual_daq
+        from shakerlab.drivers.virtual_valves import VirtualValveNetwork
 
-        self.physics = VirtualPhysics(self.rig, payload=self.payload, seed=self.seed)
-        self.physics.reset()
-        self.virtual_daq = VirtualDaq(self.rig, self.physics, clock=self.clock, outputs=False).start()
+        self.physics, self.virtual_daq = start_virtual_daq(self.rig, payload=self.payload, seed=self.seed,
+                                                           clock=self.clock, outputs=False)
         factory = self.valve_network or VirtualValveNetwork
         self.valves = factory(self.rig, self.physics, channel=self.bus_settings["channel"], clock=self.clock,
                               node_ids=self.node_ids, daq=self.virtual_daq).start()
@@ -728,10 +728,11 @@ class CanRig(RigInterface):
             daq.check()
             bad = daq.bad_frames() - self._stream_health.get("daq_bad_at_start", 0)
             if bad > self.daq_error_limit:
-                st = daq.stats()
+                counts = daq.stats()
                 raise RigFaultError(
                     f"DAQ on {daq.transport.port}: {bad} bad frames this stream (corrupt "
-                    f"{st['corrupt_frames']}, lost {st['lost_samples']}, duplicated {st['duplicate_frames']}) "
+                    f"{counts['corrupt_frames']}, lost {counts['lost_samples']}, "
+                    f"duplicated {counts['duplicate_frames']}) "
                     f"> limit {self.daq_error_limit}")
         und = self.transmitter.underrun
         if und is not None:

@@ -119,11 +119,10 @@ class SerialRig(RigInterface):
     def _open(self) -> None:
         try:
             if self.virtual:
-                from shakerlab.drivers.virtual import VirtualDaq, VirtualPhysics
+                from shakerlab.drivers.virtual_daq import start_virtual_daq
 
-                self.physics = VirtualPhysics(self.rig, payload=self.payload, seed=self.seed)
-                self.physics.reset()
-                self.virtual_daq = VirtualDaq(self.rig, self.physics, clock=self.clock, outputs=True).start()
+                self.physics, self.virtual_daq = start_virtual_daq(
+                    self.rig, payload=self.payload, seed=self.seed, clock=self.clock, outputs=True)
                 port = self.virtual_daq.port
             else:
                 port = self.daq_port

@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 
 from shakerlab.drivers import cia408 as c4
-from shakerlab.drivers.virtual import VirtualPhysics, VirtualValveNetwork
+from shakerlab.drivers.virtual import VirtualPhysics
+from shakerlab.drivers.virtual_valves import VirtualValveNetwork
 
 DS = c4.DeviceState
 

@@ -253,7 +253,7 @@ class LocalNodeValve:
 class LocalNodeValves:
     """Six :class:`LocalNodeValve` on a python-can virtual bus, stepping the simulated rig on each SYNC.
 
-    Called like :class:`shakerlab.drivers.virtual.VirtualValveNetwork` (the ``valve_network``
+    Called like :class:`shakerlab.drivers.virtual_valves.VirtualValveNetwork` (the ``valve_network``
     factory of the ``can`` backend); ``eds`` and ``device_type`` (a 0x1000 override) are
     bound with :func:`functools.partial`.
     """
