@@ -57,6 +57,7 @@ def bench_replication(
     from shakerlab.simulator import SimulatorBackend
     from shakerlab.twr.indicators import StopCriteria
     from shakerlab.twr.iteration import Replication
+    from shakerlab.twr.replicate import replicate
 
     t_start = time.perf_counter()
     rig = rigfile.load()
@@ -71,28 +72,23 @@ def bench_replication(
                                                  patience=max_iterations))
             rep = Replication(rig, backend, target, **opts)
             out["options"] = rep.options.to_dict()
-            ident = rep.identify()
-            out["identification"] = ident.to_dict()
-            iterations = []
-            reached = None
-            for res in rep.iterate():
-                ind = res.indicators
-                iterations.append({
-                    "iteration": res.iteration,
-                    "rms_ratio": _per(ind.names, ind.rms_ratio),
-                    "energy_ratio": _per(ind.names, ind.energy_ratio),
-                    "worst_rms_ratio": ind.worst_rms_ratio,
-                    "correction_time_s": res.correction_time,
-                    "play_time_s": res.play_time,
-                    "indicator_time_s": res.indicator_time,
-                    "gain_scale": res.gain_scale,
-                    "status": res.status,
-                })
-                if reached is None and ind.within(tolerance):
-                    reached = res.iteration
-            out["iterations"] = iterations
+            done = replicate(rep, judge_each=True)
+            assert done.identification is not None
+            out["identification"] = done.identification.to_dict()
+            out["iterations"] = [{
+                "iteration": res.iteration,
+                "rms_ratio": _per(res.indicators.names, res.indicators.rms_ratio),
+                "energy_ratio": _per(res.indicators.names, res.indicators.energy_ratio),
+                "worst_rms_ratio": res.indicators.worst_rms_ratio,
+                "correction_time_s": res.correction_time,
+                "play_time_s": res.play_time,
+                "indicator_time_s": res.indicator_time,
+                "gain_scale": res.gain_scale,
+                "status": res.status,
+            } for res in done.iterations]
+            reached = done.first_converged
             out["iterations_to_tolerance"] = reached
-            ver = rep.verify()
+            ver = done.verification
             vi = ver.indicators
             out["verification"] = {
                 "best_iteration": ver.best_iteration,
@@ -101,6 +97,8 @@ def bench_replication(
                 "response_energy_ratio (eq. 7.4)": _per(vi.names, vi.response_energy_ratio),
                 "damage_ratio": _per(vi.names, vi.damage_ratio) if vi.damage_ratio is not None else None,
                 "table": vi.table(f"condition {condition}, verification of iteration {ver.best_iteration}"),
+                "converged": done.verdict.converged,
+                "reason": done.verdict.reason,
             }
             out["met"] = bool(reached is not None and reached <= max_iterations)
     except ShakerlabError as exc:
@@ -189,6 +187,7 @@ def bench_twr(quick: bool = False, conditions: Sequence[str] = ("IX", "XIV", "XV
         per_it = [it["correction_time_s"] + it["play_time_s"] + it["indicator_time_s"] for it in run["iterations"]]
         rows[f"{c}: time per iteration (play + compute)"] = {"value": float(np.mean(per_it)), "unit": "s"}
     rows["_details"] = {"compute": compute, "replication": runs,
-                        "criterion": "true RMS ratio sqrt(sum e^2/sum t^2) <= 0.05 in every DOF within 6 "
-                                     "iterations after identification, band-limited to 0.3-40 Hz"}
+                        "criterion": "true RMS ratio sqrt(sum e^2/sum t^2) <= 0.05 in every DOF and every "
+                                     "sensor channel (shakerlab.twr.replicate.judge) within 6 iterations "
+                                     "after identification, band-limited to 0.3-40 Hz"}
     return rows

@@ -639,6 +639,8 @@ class Replication:
         self._previous: tuple[ComplexArray, ComplexArray] | None = None      # (D, R) spectra on lines
         self._pairs: list[tuple[ComplexArray, ComplexArray]] = []
         self._finished: str | None = None
+        self._opened = False       # the engine opened the backend (and closes it in release)
+        self._armed = False        # the engine armed it (and disarms it in release)
 
     # ------------------------------------------------------------------ set-up
     def _checked_target(self, target: TimeHistory) -> TimeHistory:
@@ -767,8 +769,32 @@ class Replication:
 
         if self.backend.state is RigState.CLOSED:
             self.backend.open()
+            self._opened = True
         if self.backend.state is RigState.DISARMED:
             self.backend.arm()
+            self._armed = True
+
+    def release(self) -> None:
+        """Leave the backend as the engine found it: disarm it if the engine armed it (a
+        FAULT or ESTOP stays latched for the operator to see), close it if the engine
+        opened it. Whoever opens a device closes it; the one loop
+        (:func:`shakerlab.twr.replicate.replicate`) and ``with Replication(...)`` call this."""
+        from shakerlab.drivers.base import RigState
+
+        try:
+            if self._armed and self.backend.state is RigState.ARMED:
+                self.backend.disarm()
+        finally:
+            self._armed = False
+            if self._opened:
+                self._opened = False
+                self.backend.close()
+
+    def __enter__(self) -> Replication:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
 
     def _history_of(self, data: FloatArray, names: Sequence[str], units: Sequence[str]) -> TimeHistory:
         from shakerlab.signals import Channel, TimeHistory
@@ -1311,12 +1337,13 @@ class Replication:
             raise ReplicationError("no iteration has been played yet")
         return self._best[1]
 
-    def verify(self) -> Verification:
-        """Play the best drive once more and compute every indicator (not an iteration)."""
+    def verify(self, drive: TimeHistory | None = None) -> Verification:
+        """Play the best drive once more (or ``drive``: the best as a drive file holds it,
+        say) and compute every indicator (not an iteration)."""
         if self._best is None:
             raise ReplicationError("verify needs at least one iteration")
         self._ensure_armed()
-        drive = self.best_drive
+        drive = self.best_drive if drive is None else drive
         t1 = time.perf_counter()
         response = self.backend.play(drive)
         play_time = time.perf_counter() - t1

@@ -44,6 +44,7 @@ if TYPE_CHECKING:
     from shakerlab.drivers.base import RigInterface
     from shakerlab.rig import Rig
     from shakerlab.simulator.payloads import SuspendedPayload
+    from shakerlab.twr.iteration import IterationResult
 
 __all__ = [
     "PayloadEvaluation",
@@ -339,34 +340,43 @@ def evaluate_response(
     )
 
 
+class _Labelled(Progress):
+    """The evaluation's progress for one target: stages prefixed with the payload and the
+    target's label, each iteration's worst error as a stage line."""
+
+    def __init__(self, progress: Progress, prefix: str) -> None:
+        self.inner = progress
+        self.prefix = prefix
+
+    def stage(self, text: str) -> None:
+        self.inner.stage(f"{self.prefix}{text}")
+
+    def iteration(self, result: IterationResult) -> None:
+        self.inner.stage(f"{self.prefix}iteration {result.iteration}: worst true RMS error ratio "
+                         f"{result.indicators.worst_rms_ratio:.4f}")
+
+
 def _replicate(
     rig: Rig, backend: RigInterface, target: TimeHistory, options: dict[str, Any], progress: Progress,
     prefix: str = "",
 ) -> tuple[TimeHistory, slice, dict[str, Any]]:
-    """TWR of ``target`` on ``backend``; the verification play, its span, a summary."""
+    """TWR of ``target`` on ``backend`` (:func:`shakerlab.twr.replicate.replicate`); the
+    verification play, its span, a summary."""
     from shakerlab.twr.iteration import Replication
+    from shakerlab.twr.replicate import replicate
 
     rep = Replication(rig, backend, target, **options)
-    progress.stage(f"{prefix}identify")
-    rep.identify()
-    last = None
-    for result in rep.iterate():
-        last = result
-        progress.stage(f"{prefix}iteration {result.iteration}: worst true RMS error ratio "
-                       f"{result.indicators.worst_rms_ratio:.4f}")
-    if last is None:
-        raise ReplicationError("the replication played no iteration")
-    ver = rep.verify()
-    ind = ver.indicators
+    done = replicate(rep, progress=_Labelled(progress, prefix))
+    ind = done.verification.indicators
     summary = {
-        "iterations": last.iteration,
-        "best_iteration": ver.best_iteration,
-        "status": last.status,
-        "converged": bool(ind.within(rep.options.stop.tolerance)),
+        "iterations": done.last.iteration,
+        "best_iteration": done.verification.best_iteration,
+        "status": done.last.status,
+        "converged": done.verdict.converged,
         "band_hz": list(ind.band),
         "rms_error_ratio": {n: float(v) for n, v in zip(ind.names, ind.rms_ratio, strict=True)},
     }
-    return ver.response, rep.span, summary
+    return done.verification.response, rep.span, summary
 
 
 def evaluate_payload(

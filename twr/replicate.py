@@ -1,0 +1,174 @@
+"""One way through a replication -- identify, iterate to a stop, verify, judge -- and the one
+definition of "converged" that the workflow, the cab evaluation and the benchmark share.
+
+Converged (:func:`judge`): every DOF and every sensor channel of a play within the stop
+tolerance in true RMS error ratio (:class:`~shakerlab.twr.indicators.StopCriteria`),
+both computed from the play's response over the target's span in the replication band
+(:func:`channel_and_dof_indicators`). The engine's own ``status`` (converged, stalled,
+diverged, max_iterations) says why it stopped iterating, on the channels it iterates in;
+whether the replication reached the target is the verdict on the verification play.
+
+The verification plays the best drive as a drive file holds it (float32, the sample type
+of a FLOATING_POINT RPC III file), so that playing the drive file later gives that
+response exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from shakerlab.progress import Progress
+    from shakerlab.signals import TimeHistory
+    from shakerlab.twr.indicators import Indicators
+    from shakerlab.twr.iteration import Identification, IterationResult, Replication, Verification
+
+__all__ = ["Replicated", "Verdict", "channel_and_dof_indicators", "judge", "replicate", "verification_drive"]
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Whether a play reached the target (:func:`judge`).
+
+    Attributes:
+        converged: every DOF and every sensor channel within its tolerance.
+        reason: one sentence for the operator: the rule, or the worst channel and its limit.
+        worst_name, worst_value, worst_limit: the DOF or channel furthest above (or
+            closest to) its tolerance, its true RMS error ratio and that tolerance.
+    """
+
+    converged: bool
+    reason: str
+    worst_name: str
+    worst_value: float
+    worst_limit: float
+
+
+def channel_and_dof_indicators(rep: Replication, response: TimeHistory) -> tuple[Indicators, Indicators]:
+    """Indicators of a played response per sensor channel and per DOF (the replication band):
+    :func:`shakerlab.compare.compare` of the target and the response's span."""
+    from shakerlab.compare import compare
+
+    opts = rep.options
+    c = compare(rep.target, rep.response_in_target_channels(response), rig=rep.rig, band=opts.band,
+                psd_bands=opts.psd_bands, fatigue=opts.fatigue, comfort=opts.comfort,
+                wohler_exponent=opts.wohler_exponent)
+    assert c.dofs is not None   # a replication target is in the rig's sensor or DOF channels
+    return c.channels, c.dofs
+
+
+def judge(channels: Indicators, dofs: Indicators, tolerance: float, *, status: str | None = None) -> Verdict:
+    """The one definition of converged: every DOF and every sensor channel within
+    ``tolerance`` (true RMS error ratio). ``status``: why the engine stopped, for the reason."""
+    values = np.concatenate([dofs.rms_ratio, channels.rms_ratio])
+    names = list(dofs.names) + list(channels.names)
+    limits = np.full(values.shape, float(tolerance))
+    k = int(np.argmax(values / limits))
+    converged = bool(np.all(values <= limits))
+    if converged:
+        reason = f"converged: every channel and DOF within {tolerance:g} (true RMS error ratio)"
+    else:
+        reason = (f"not converged (engine stop: {status or 'no iterations'}): worst {names[k]} at "
+                  f"{values[k]:.4f} > {limits[k]:g} "
+                  "(true RMS error ratio; every DOF and every sensor channel must be within)")
+    return Verdict(converged, reason, names[k], float(values[k]), float(limits[k]))
+
+
+def verification_drive(rep: Replication) -> TimeHistory:
+    """The best drive as a drive file holds it: rounded to float32."""
+    best = rep.best_drive
+    return best.with_data(np.asarray(best.data, dtype=np.float32).astype(np.float64))
+
+
+@dataclass
+class Replicated:
+    """What :func:`replicate` did: the identification (None when the model was given), every
+    iteration in order, the verification play, its indicators per channel and per DOF,
+    and the verdict on it."""
+
+    identification: Identification | None
+    iterations: list[IterationResult]
+    verification: Verification
+    channels: Indicators
+    dofs: Indicators
+    verdict: Verdict
+    first_converged: int | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def last(self) -> IterationResult:
+        return self.iterations[-1]
+
+
+def replicate(
+    rep: Replication,
+    *,
+    identify: bool = True,
+    progress: Progress | None = None,
+    identified: Callable[[Identification], None] | None = None,
+    iterated: Callable[[IterationResult], None] | None = None,
+    judge_each: bool = False,
+) -> Replicated:
+    """Identify (unless ``identify`` is False: the model or a resumed state is already in
+    ``rep``), iterate until the engine stops, verify the best drive and judge it.
+
+    ``identified`` and ``iterated`` are called with each step's result before the next
+    step starts (the workflow writes them to the run file there); ``progress`` gets the
+    stages and every iteration. ``judge_each``: also judge every iteration's play, giving
+    :attr:`Replicated.first_converged` (the first iteration that was converged).
+
+    The backend is left as it was found (:meth:`Replication.release
+    <shakerlab.twr.iteration.Replication.release>`): disarmed again if the loop armed it,
+    closed if it opened it.
+
+    Raises:
+        ReplicationError: the engine's (and "the replication played no iteration").
+    """
+    from shakerlab.progress import Progress
+
+    progress = progress or Progress()
+    with rep:
+        return _replicate(rep, identify, progress, identified, iterated, judge_each)
+
+
+def _replicate(rep: Replication, identify: bool, progress: Progress,
+               identified: Callable[[Identification], None] | None,
+               iterated: Callable[[IterationResult], None] | None, judge_each: bool) -> Replicated:
+    import time
+
+    from shakerlab.errors import ReplicationError
+
+    t0 = time.perf_counter()
+    ident = None
+    if identify:
+        progress.stage("identification")
+        ident = rep.identify()
+        if identified is not None:
+            identified(ident)
+    t1 = time.perf_counter()
+    progress.stage("iteration")
+    results: list[IterationResult] = []
+    first = None
+    tol = rep.options.stop.tolerance
+    for result in rep.iterate():
+        results.append(result)
+        if iterated is not None:
+            iterated(result)
+        progress.iteration(result)
+        if judge_each and first is None and judge(*channel_and_dof_indicators(rep, result.response), tol).converged:
+            first = result.iteration
+    if not results:
+        raise ReplicationError("the replication played no iteration")
+    t2 = time.perf_counter()
+    progress.stage("verification")
+    ver = rep.verify(verification_drive(rep))
+    sens, dof = channel_and_dof_indicators(rep, ver.response)
+    verdict = judge(sens, dof, tol, status=results[-1].status)
+    timings = {"iterations": t2 - t1, "verification": time.perf_counter() - t2}
+    if identify:
+        timings = {"identification": t1 - t0, **timings, "total": time.perf_counter() - t0}
+    return Replicated(ident, results, ver, sens, dof, verdict, first, timings)
