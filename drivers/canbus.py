@@ -782,10 +782,7 @@ class CanRig(RigInterface):
             self.transmitter.stop()
             self._control(c4.DeviceState.HOLD)
             if self.daq is not None:
-                try:
-                    self.daq.halt()
-                except RigInterfaceError:
-                    pass
+                self.daq.halt_on_the_way_out()
             self._estop.clear()
             self._fault = None
 

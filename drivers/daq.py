@@ -443,6 +443,14 @@ class DaqClient:
     def halt(self) -> None:
         self.command(Op.HALT)
 
+    def halt_on_the_way_out(self) -> None:
+        """HALT while disarming: a DAQ that does not answer then is no error of its own (the
+        fault that made the host disarm, if any, is already reported)."""
+        try:
+            self.halt()
+        except RigInterfaceError:
+            pass
+
     def end_of_stream(self) -> None:
         self.command(Op.END_OF_STREAM)
 

@@ -267,10 +267,7 @@ class SerialRig(RigInterface):
         finally:
             self._stop_writer()
             if self.daq is not None:
-                try:
-                    self.daq.halt()
-                except RigInterfaceError:
-                    pass
+                self.daq.halt_on_the_way_out()
             self._estop.clear()
 
     def _wait_ramp(self, events_before: int, when: str) -> None:

@@ -16,7 +16,7 @@ response exactly.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -86,18 +86,19 @@ def verification_drive(rep: Replication) -> TimeHistory:
 
 @dataclass
 class Replicated:
-    """What :func:`replicate` did: the identification (None when the model was given), every
-    iteration in order, the verification play, its indicators per channel and per DOF,
-    and the verdict on it."""
+    """What :func:`replicate` did: the verdict on the verification play, that play and its
+    indicators per channel and per DOF, the identification (None when the model was
+    given), every iteration in order, the times (s) of the steps and the first iteration
+    judged converged (with ``judge_each``)."""
 
-    identification: Identification | None
-    iterations: list[IterationResult]
+    verdict: Verdict
     verification: Verification
     channels: Indicators
     dofs: Indicators
-    verdict: Verdict
+    identification: Identification | None
+    iterations: list[IterationResult]
+    timings: dict[str, float]
     first_converged: int | None = None
-    timings: dict[str, float] = field(default_factory=dict)
 
     @property
     def last(self) -> IterationResult:
@@ -171,4 +172,4 @@ def _replicate(rep: Replication, identify: bool, progress: Progress,
     timings = {"iterations": t2 - t1, "verification": time.perf_counter() - t2}
     if identify:
         timings = {"identification": t1 - t0, **timings, "total": time.perf_counter() - t0}
-    return Replicated(ident, results, ver, sens, dof, verdict, first, timings)
+    return Replicated(verdict, ver, sens, dof, ident, results, timings, first)
