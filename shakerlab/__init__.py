@@ -47,6 +47,7 @@ _API: dict[str, str] = {
     "StopCriteria": "shakerlab.twr.indicators:StopCriteria",
     "Indicators": "shakerlab.twr.indicators:Indicators",
     "FRF": "shakerlab.twr.frf:FRF",
+    "replicate": "shakerlab.twr.replicate:replicate",
     # results (shakerlab.compare.compare stays in its module: the name is the module's)
     "RunFile": "shakerlab.runfile:RunFile",
     "write_report": "shakerlab.report:write_report",
@@ -55,7 +56,7 @@ _API: dict[str, str] = {
 __all__ = [
     "FRF", "Channel", "IdentificationOptions", "Indicators", "Replication", "ReplicationOptions", "Rig",
     "RigInterface", "RunFile", "StopCriteria", "TimeHistory", "__version__", "bundled_target", "load_rig",
-    "loads_rig", "open_backend", "read", "write", "write_report",
+    "loads_rig", "open_backend", "read", "replicate", "write", "write_report",
 ]
 
 

@@ -15,6 +15,7 @@ from shakerlab.twr.indicators import Indicators as Indicators
 from shakerlab.twr.indicators import StopCriteria as StopCriteria
 from shakerlab.twr.iteration import IdentificationOptions as IdentificationOptions
 from shakerlab.twr.iteration import Replication as Replication
+from shakerlab.twr.replicate import replicate as replicate
 from shakerlab.twr.iteration import ReplicationOptions as ReplicationOptions
 
 __version__: str

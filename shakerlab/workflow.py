@@ -29,8 +29,12 @@ from shakerlab.runfile import RunFile, RunFileError
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
     from shakerlab.signals import Channel, TimeHistory
-    from shakerlab.twr.indicators import Indicators
-    from shakerlab.twr.iteration import IterationResult, Replication, ReplicationOptions
+    from shakerlab.twr.iteration import (
+        Identification,
+        IterationResult,
+        Replication,
+        ReplicationOptions,
+    )
 
 DEFAULT_OUT = Path("shakerlab-run")
 DEFAULT_CONDITION = "IX"
@@ -200,20 +204,6 @@ def options_from_dict(data: dict[str, Any]) -> ReplicationOptions:
     return ReplicationOptions(**kw)
 
 
-# --------------------------------------------------------------------------- indicators
-def channel_and_dof_indicators(rep: Replication, response: TimeHistory) -> tuple[Indicators, Indicators]:
-    """Indicators of a played response per sensor channel and per DOF (the replication band):
-    :func:`shakerlab.compare.compare` of the target and the response's span."""
-    from shakerlab.compare import compare
-
-    opts = rep.options
-    c = compare(rep.target, rep.response_in_target_channels(response), rig=rep.rig, band=opts.band,
-                psd_bands=opts.psd_bands, fatigue=opts.fatigue, comfort=opts.comfort,
-                wohler_exponent=opts.wohler_exponent)
-    assert c.dofs is not None   # a replication target is in the rig's sensor or DOF channels
-    return c.channels, c.dofs
-
-
 # --------------------------------------------------------------------------- validation
 #: level at which :func:`check_reach` judges a target on the rig file's nominal model: the
 #: nominal model is not the rig, so a target is refused before identification only when
@@ -273,18 +263,23 @@ def start_run(path: Path, session: Session, extra_settings: dict[str, Any]) -> R
     return RunFile.create(path, rig=session.rig, target=session.target, settings=settings)
 
 
-def identify(session: Session, run: RunFile, rep: Replication | None = None) -> Replication:
-    """Identify the rig and write the identification to the run file."""
-    rep = rep or session.replication()
-    session.progress.stage("identification")
+def record_identification(run: RunFile, ident: Identification) -> None:
+    """Write an identification to the run file: every experiment of its last step, one
+    after the other (the report's coherence needs them all), and its FRF."""
     from shakerlab.signals import concatenate
 
-    ident = rep.identify()
-    # every experiment of the last step, one after the other (the report's coherence needs them all)
     excitation = concatenate(list(ident.drives))
     response = concatenate(list(ident.responses))
     run.write_identification(excitation, response, ident.frf,
                              {**ident.to_dict(), "experiment_samples": [d.n_samples for d in ident.drives]})
+
+
+def identify(session: Session, run: RunFile, rep: Replication | None = None) -> Replication:
+    """``shakerlab identify``: identify the rig and write the identification to the run file."""
+    rep = rep or session.replication()
+    session.progress.stage("identification")
+    with rep:
+        record_identification(run, rep.identify())
     return rep
 
 
@@ -296,31 +291,32 @@ def load_identification(session: Session, run: RunFile) -> Replication:
     return rep
 
 
-def iterate(session: Session, run: RunFile, rep: Replication, *, resume: bool = False) -> Iterator[IterationResult]:
-    """Iterate, writing each completed iteration to the run file before the next is computed.
+def resume_from(run: RunFile, rep: Replication) -> None:
+    """Continue ``rep`` after the last complete iteration in the run file (its drive and
+    response are taken from the file, not played again)."""
+    done = run.iteration_indices()
+    if not done:
+        return
+    last = run.iteration(done[-1])
+    if last.status is not None:
+        raise ReplicationError(
+            f"{run.path}: iteration {last.index} already ended the run ({last.status}); nothing to resume"
+        )
+    drive = last.drive_space if last.drive_space is not None else last.drive
+    rep.resume(drive, iteration=last.index, response=last.response)
 
-    With ``resume`` the replication continues after the last complete iteration in the
-    run file (its drive and response are taken from the file, not played again).
-    """
-    if resume:
-        done = run.iteration_indices()
-        if done:
-            last = run.iteration(done[-1])
-            drive = last.drive_space if last.drive_space is not None else last.drive
-            rep.resume(drive, iteration=last.index, response=last.response)
-            if last.status is not None:
-                raise ReplicationError(
-                    f"{run.path}: iteration {last.index} already ended the run ({last.status}); "
-                    "nothing to resume"
-                )
-    session.progress.stage("iteration")
-    for result in rep.iterate():
+
+def iteration_recorder(run: RunFile, rep: Replication) -> Callable[[IterationResult], None]:
+    """What writes each completed iteration to the run file, before the next is computed."""
+    from shakerlab.twr.replicate import channel_and_dof_indicators
+
+    def record(result: IterationResult) -> None:
         sens, dof = channel_and_dof_indicators(rep, result.response)
         summary = {k: v for k, v in result.to_dict().items() if k != "indicators"}
         run.append_iteration(result.iteration, result.drive, result.response, channels=sens, dofs=dof,
                              summary=summary, drive_space=result.drive_space)
-        session.progress.iteration(result)
-        yield result
+
+    return record
 
 
 @dataclass
@@ -350,36 +346,28 @@ class Outcome:
         }
 
 
-def verify(session: Session, run: RunFile, rep: Replication, last: IterationResult | None) -> Outcome:
-    """Play the best drive once more, judge it against the tolerance, write it to the run file.
+def _run(session: Session, run: RunFile, rep: Replication, *, identify: bool) -> Outcome:
+    """The one loop (:func:`shakerlab.twr.replicate.replicate`) with every step in the run file.
 
     The drive verified is the one the drive file will hold (:func:`drive_file`): rounded
     to float32, the sample type of a FLOATING_POINT RPC III file, so that playing the
-    drive file later with the same seed gives this response exactly. The record also
-    keeps the target's span in the drive (``"span": [first sample, samples]``) and the
-    band, which the drive file's header carries.
+    drive file later with the same seed gives this response exactly. The verification
+    record also keeps the target's span in the drive and the band, which the drive
+    file's header carries.
     """
-    session.progress.stage("verification")
-    best = rep.best_drive
-    drive = best.with_data(np.asarray(best.data, dtype=np.float32).astype(np.float64))
-    response = rep.backend.play(drive)
-    sens, dof = channel_and_dof_indicators(rep, response)
-    tol = rep.options.stop.tolerance
-    converged = bool(np.all(dof.rms_ratio <= tol) and np.all(sens.rms_ratio <= tol))
-    if converged:
-        reason = f"converged: every channel and DOF within {tol:g} (true RMS error ratio)"
-    else:
-        status = last.status if last is not None else "no iterations"
-        pairs = list(zip(list(dof.rms_ratio) + list(sens.rms_ratio), list(dof.names) + list(sens.names), strict=True))
-        value, name = max(pairs)
-        reason = (f"not converged (engine stop: {status}): worst {name} at {value:.4f} > {tol:g} "
-                  "(true RMS error ratio; every DOF and every sensor channel must be within)")
-    run.write_verification(drive, response, channels=sens, dofs=dof, converged=converged, reason=reason,
+    from shakerlab.twr.replicate import replicate as loop
+
+    done = loop(rep, identify=identify, progress=session.progress,
+                identified=lambda ident: record_identification(run, ident),
+                iterated=iteration_recorder(run, rep))
+    ver, verdict = done.verification, done.verdict
+    run.write_verification(ver.drive, ver.response, channels=done.channels, dofs=done.dofs,
+                           converged=verdict.converged, reason=verdict.reason,
                            span=(rep.span.start, rep.span.stop - rep.span.start), band=rep.options.band,
-                           best_iteration=rep.best_iteration)
-    iterations = last.iteration if last is not None else 0
-    return Outcome(converged, reason, iterations, rep.best_iteration, indicator_rows(sens), indicator_rows(dof),
-                   rep.options.band, tol, run.path)
+                           best_iteration=ver.best_iteration)
+    return Outcome(verdict.converged, verdict.reason, done.last.iteration, ver.best_iteration,
+                   indicator_rows(done.channels), indicator_rows(done.dofs), rep.options.band,
+                   rep.options.stop.tolerance, run.path, timings=done.timings)
 
 
 def replicate(session: Session, run_path: Path, *, settings: dict[str, Any] | None = None,
@@ -392,15 +380,8 @@ def replicate(session: Session, run_path: Path, *, settings: dict[str, Any] | No
     t0 = time.perf_counter()
     rep = rep or validate(session)
     run = start_run(run_path, session, settings or {})
-    rep = identify(session, run, rep)
-    t1 = time.perf_counter()
-    last = None
-    for result in iterate(session, run, rep):
-        last = result
-    t2 = time.perf_counter()
-    outcome = verify(session, run, rep, last)
-    outcome.timings = {"identification": t1 - t0, "iterations": t2 - t1, "verification": time.perf_counter() - t2,
-                       "total": time.perf_counter() - t0}
+    outcome = _run(session, run, rep, identify=True)
+    outcome.timings["total"] = time.perf_counter() - t0      # with the validation
     return outcome
 
 
@@ -409,17 +390,9 @@ def continue_run(session: Session, run: RunFile, *, resume: bool) -> Outcome:
     if not run.has_identification():
         raise RunFileError(f"{run.path}: holds no identification (run `shakerlab identify` first)")
     rep = load_identification(session, run)
-    t1 = time.perf_counter()
-    last = None
-    for result in iterate(session, run, rep, resume=resume):
-        last = result
-    t2 = time.perf_counter()
-    if last is None and resume:
-        done = run.iteration_indices()
-        raise ReplicationError(f"{run.path}: nothing left to iterate after iteration {done[-1] if done else 0}")
-    outcome = verify(session, run, rep, last)
-    outcome.timings = {"iterations": t2 - t1, "verification": time.perf_counter() - t2}
-    return outcome
+    if resume:
+        resume_from(run, rep)
+    return _run(session, run, rep, identify=False)
 
 
 # --------------------------------------------------------------------------- drive files
