@@ -15,8 +15,8 @@ from shakerlab.twr.indicators import Indicators as Indicators
 from shakerlab.twr.indicators import StopCriteria as StopCriteria
 from shakerlab.twr.iteration import IdentificationOptions as IdentificationOptions
 from shakerlab.twr.iteration import Replication as Replication
-from shakerlab.twr.replicate import replicate as replicate
 from shakerlab.twr.iteration import ReplicationOptions as ReplicationOptions
+from shakerlab.twr.replicate import replicate as replicate
 
 __version__: str
 __all__: list[str]
