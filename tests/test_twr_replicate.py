@@ -70,3 +70,17 @@ def test_the_loop_leaves_the_backend_as_it_found_it(start: RigState) -> None:
     # the verification played the drive as a drive file holds it (float32)
     d = done.verification.drive.data
     np.testing.assert_array_equal(d, d.astype(np.float32).astype(np.float64))
+
+
+def test_the_loop_releases_what_the_dof_space_identification_armed() -> None:
+    """The DOF-space engine identifies through a leg-space engine of its own: what that one
+    armed is released too."""
+    from shakerlab.twr import IdentificationOptions
+
+    plant = LinearPlant(RIG).open()
+    rep = Replication(RIG, plant, _target(), fatigue=False, comfort=False, space="dof",
+                      identification=IdentificationOptions(n_realisations=1, steps=1),
+                      stop=StopCriteria(max_iterations=1))
+    done = replicate(rep)
+    assert done.identification is not None and len(done.iterations) == 1
+    assert plant.state is RigState.DISARMED

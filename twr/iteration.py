@@ -45,42 +45,43 @@ Counting: every play of a drive after identification is one iteration, the initi
 drive being the first. Indicators are computed on the target span in the target's own
 channels, target and response band-limited alike to the replication band.
 
-Entry points: the module functions :func:`correction`, :func:`correct_drive`,
-:func:`secant_update`, :func:`return_to_rest`; the configured object :class:`Replication` (identify, iterate,
-resume, verify) wraps them for a rig interface that plays drives, whatever its backend.
+Entry point: the configured object :class:`Replication` (identify, iterate, resume,
+verify) for a rig interface that plays drives, whatever its backend; its options are in
+:mod:`.options`, what it returns in :mod:`.records`, the update maths it applies
+(:func:`correction`, :func:`correct_drive`, :func:`secant_update`,
+:func:`return_to_rest`) in :mod:`.update`, the identification in :mod:`.identification`,
+and the whole identify -> iterate -> verify in :mod:`.replicate`.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator, Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
+from collections.abc import Iterator, Sequence
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.fft
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from shakerlab.errors import Fix, ReplicationError, ShakerlabError
 from shakerlab.kinematics import DOF_NAMES, check_extensions
-from shakerlab.twr.estimate import h1, hv, multisine
-from shakerlab.twr.excitation import (
-    band_limited_noise,
-    fade_window,
-    orthogonal_multisine,
-    shaped_density,
-)
+from shakerlab.twr import identification
+from shakerlab.twr.excitation import fade_window
 from shakerlab.twr.frf import FRF
-from shakerlab.twr.indicators import (
-    DEFAULT_BAND,
-    Indicators,
-    StopCriteria,
-    band_limit,
-    compute_indicators,
-    stop_reason,
-)
+from shakerlab.twr.indicators import Indicators, band_limit, compute_indicators, stop_reason
 from shakerlab.twr.inverse import band_window, pseudo_inverse
-from shakerlab.twr.space import SPACES, Space, target_kind
+from shakerlab.twr.options import IdentificationOptions, ReplicationOptions
+from shakerlab.twr.records import Identification, IterationResult, Verification
+from shakerlab.twr.space import Space, target_kind
+from shakerlab.twr.update import (
+    ReturnToRest,
+    correct_drive,
+    correction,
+    moving_sum,
+    return_to_rest,
+    secant_update,
+)
 
 if TYPE_CHECKING:
     from shakerlab.drivers.base import RigInterface
@@ -103,471 +104,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
-Gain = float | Sequence[float] | Callable[[FloatArray], ArrayLike]
-
-
-# --------------------------------------------------------------------------- options
-def _check(cond: bool, msg: str) -> None:
-    if not cond:
-        raise ReplicationError(msg)
-
-
-@dataclass(frozen=True, kw_only=True)
-class IdentificationOptions:
-    """How the rig is identified.
-
-    Attributes:
-        kind: ``"multisine"`` (orthogonal random-phase multisines, periodic, estimator of
-            thesis eq. 3.6) or ``"noise"`` (band-limited Gaussian noise, H1/Hv).
-        period: multisine period, samples (line spacing ``fs / period``).
-        n_periods: steady multisine periods per experiment (>= 2 gives the noise variance).
-        n_realisations: multisine phase realisations (>= 2 gives the distortion variance).
-            Four by default: the rig's non-linear distortions (seal friction, valve
-            flow) act as noise on the best linear approximation and only averaging
-            over phase realisations removes them; with two, single lines of the
-            second step's FRF could be off enough to make an iteration diverge there.
-        settle: multisine cyclic prefix discarded for transients, s.
-        fade: fade-in/out of every identification record, s.
-        duration: noise record length, s.
-        nperseg: Welch segment of the noise estimators, samples.
-        estimator: ``"H1"`` or ``"Hv"`` for noise.
-        steps: identification steps; each re-shapes the excitation with the previous
-            step's FRF (the first uses the nominal model of the rig file). Two by
-            default: the nominal model misjudges the rig where its inner loops and oil
-            columns resonate, so the first excitation reaches the operating level only
-            roughly; the second, shaped through the identified FRF, does (on the
-            simulated hexapod it halves the first iterations' errors for XVIII).
-        level: excitation level relative to the targets' (1: the rig responds at the
-            targets' RMS, the operating level).
-        floor: lowest amplitude used for shaping, relative to each channel's band mean
-            (the target PSD is floored at ``floor**2`` times its band mean), so that no
-            line is left to be identified from the rig's non-linear distortions alone.
-        envelope_margin: excitation is scaled down until it uses at most this share of
-            stroke, velocity and acceleration.
-        phase_seed: seed of the multisine phases (or of the noise excitation); the
-            backend's sensor-noise seed is the backend's own ``seed``.
-    """
-
-    kind: str = "multisine"
-    period: int = 4096
-    n_periods: int = 2
-    n_realisations: int = 4
-    settle: float = 1.0
-    fade: float = 0.5
-    duration: float = 60.0
-    nperseg: int = 4096
-    estimator: str = "H1"
-    steps: int = 2
-    level: float = 1.0
-    floor: float = 0.2
-    envelope_margin: float = 0.9
-    phase_seed: int = 0
-
-    def __post_init__(self) -> None:
-        _check(self.kind in ("multisine", "noise"), f"identification kind {self.kind!r} is not 'multisine' or 'noise'")
-        _check(self.period >= 64 and self.nperseg >= 64, "identification period and nperseg must be >= 64 samples")
-        _check(self.n_periods >= 1 and self.n_realisations >= 1 and self.steps >= 1,
-               "identification n_periods, n_realisations and steps must be >= 1")
-        _check(self.settle >= 0 and self.fade >= 0 and self.duration > 0, "identification times must be >= 0")
-        _check(self.estimator in ("H1", "Hv"), f"estimator {self.estimator!r} is not 'H1' or 'Hv'")
-        _check(self.level > 0 and 0 <= self.floor < 1 and 0 < self.envelope_margin <= 1,
-               "identification level > 0, 0 <= floor < 1, 0 < envelope_margin <= 1 required")
-
-
-@dataclass(frozen=True, kw_only=True)
-class ReplicationOptions:
-    """Options of a replication (validated; keyword-only).
-
-    Attributes:
-        space: ``"sensor"`` (leg drives -> the rig's sensors, classic TWR) or ``"dof"``
-            (platform poses through the exact inverse kinematics at every pose ->
-            rigid-body accelerations, the default). Either way the rig is identified
-            leg by leg (:meth:`Replication.identify`), so both iterate with the same
-            FRF. Measured on the simulated hexapod (``shakerlab bench --only twr``): the
-            DOF space reaches condition XVIII, whose yaw, pitch and x are small beside
-            z, in 5 iterations (worst DOF yaw 0.047); the sensor space stalls near 0.12
-            (yaw) after 6, and still does ~2x worse at a quarter of the amplitude, so
-            the kinematics' curvature alone does not explain the difference.
-        band: replication band, Hz; every indicator is computed in it.
-        correction_band: the lines (Hz) corrected at full weight; default
-            ``(band[0] / 3, band[1] + 1)``: a little wider than the band, because the
-            span error, zero-padded into the record, spreads by about ``1 / T_span``.
-        transition: widths (Hz) of the raised-cosine ramps to zero outside the
-            correction band (smooth drives in time).
-        gain: correction gain (eq. 7.1, 7.2): a scalar, one per response channel
-            (iteration space), or a callable ``f (n,) -> (n,)`` or ``(n, n_resp)``
-            (frequency-dependent). Below 1 it damps the over-correction a strongly
-            non-linear rig provokes; 0.8 is a good compromise on the simulated hexapod.
-        weighting: ``"rms"`` (errors divided by each target channel's RMS), None, or
-            ``n_resp`` explicit weights.
-        rcond, tikhonov: regularisation of the inverse (:func:`~shakerlab.twr.inverse.pseudo_inverse`).
-        pad: rest (non-periodic) or cyclic lead-in/out (periodic) before and after the target, s.
-        fade: taper of the drive at both ends of the played record, s.
-        periodic: treat the target as one period of a periodic signal.
-        resample: resample a target whose rate is not the rig's (else an error).
-        model_update: ``"secant"`` (Broyden-type update from each iteration's change of
-            drive and response), ``"reestimate"`` (local re-estimation from all
-            iterations' drives and responses) or None.
-        update_lines: half-width (lines of the record's DFT) of the neighbourhood the
-            model update pools.
-        update_regularisation: weight of the current model in the update, relative to
-            the data.
-        stop: stop criteria (tolerance on the true RMS ratio, patience, divergence).
-        divergence_gain: factor on the gain after a diverging iteration.
-        guard_bandwidth: width (Hz) of the bands the divergence guard compares. A
-            diverging iteration usually blows up in one narrow band (a line the model
-            misjudges near a lightly damped mode); when it does, the guard returns to
-            the best drive and lowers the gain in the bands whose weighted error grew
-            by more than the divergence factor only, and keeps the progress made
-            elsewhere. 0 reverts the whole drive and lowers the gain everywhere.
-        identification: :class:`IdentificationOptions`.
-        psd_bands, fatigue, comfort, wohler_exponent: indicator options.
-    """
-
-    space: str = "dof"
-    band: tuple[float, float] = DEFAULT_BAND
-    correction_band: tuple[float, float] | None = None
-    transition: tuple[float, float] = (0.05, 1.0)
-    gain: Gain = 0.8
-    weighting: str | Sequence[float] | None = "rms"
-    rcond: float = 1e-3
-    tikhonov: float = 0.0
-    pad: float = 2.0
-    fade: float = 0.5
-    periodic: bool = False
-    resample: bool = False
-    model_update: str | None = "secant"
-    update_lines: int = 12
-    update_regularisation: float = 0.1
-    stop: StopCriteria = field(default_factory=StopCriteria)
-    divergence_gain: float = 0.5
-    guard_bandwidth: float = 1.0
-    identification: IdentificationOptions = field(default_factory=IdentificationOptions)
-    psd_bands: tuple[float, ...] | None = None
-    fatigue: bool = True
-    comfort: bool = True
-    wohler_exponent: float = 5.0
-
-    def __post_init__(self) -> None:
-        _check(self.space in SPACES, f"space {self.space!r} is not one of {SPACES}")
-        lo, hi = self.band
-        _check(0 < lo < hi, f"band {self.band!r} must satisfy 0 < low < high Hz")
-        clo, chi = self.corrected_band
-        _check(0 < clo <= lo and chi >= hi, f"correction band {self.corrected_band!r} must contain "
-               f"the band {self.band!r}")
-        _check(self.transition[0] >= 0 and self.transition[1] >= 0 and self.transition[0] < clo,
-               f"transition {self.transition!r} must be >= 0 and below {clo:g} Hz")
-        if not callable(self.gain):
-            g = np.asarray(self.gain, dtype=float)
-            _check(bool(g.ndim <= 1 and np.all(np.isfinite(g)) and np.all(g > 0) and np.all(g <= 2)),
-                   f"gain {self.gain!r} must be positive numbers up to 2")
-        if isinstance(self.weighting, str):
-            _check(self.weighting == "rms", f"weighting {self.weighting!r} is not 'rms', None or weights")
-        elif self.weighting is not None:
-            w = np.asarray(self.weighting, dtype=float)
-            _check(bool(w.ndim == 1 and np.all(np.isfinite(w)) and np.all(w > 0)),
-                   "weighting weights must be positive numbers")
-        _check(self.rcond >= 0 and self.tikhonov >= 0, "rcond and tikhonov must be >= 0")
-        _check(self.pad >= 0 and self.fade >= 0, "pad and fade must be >= 0 s")
-        _check(self.periodic or self.pad >= self.fade, "pad must be at least fade for a non-periodic target")
-        _check(self.model_update in (None, "secant", "reestimate"),
-               f"model_update {self.model_update!r} is not 'secant', 'reestimate' or None")
-        _check(self.update_lines >= 1 and self.update_regularisation >= 0,
-               "update_lines >= 1 and update_regularisation >= 0 required")
-        _check(0 < self.divergence_gain < 1, "divergence_gain must lie in (0, 1)")
-        _check(self.guard_bandwidth >= 0, "guard_bandwidth must be >= 0 Hz")
-        _check(self.wohler_exponent > 0, "wohler_exponent must be > 0")
-
-    @property
-    def corrected_band(self) -> tuple[float, float]:
-        """The correction band (Hz), with its default filled in."""
-        if self.correction_band is not None:
-            return (float(self.correction_band[0]), float(self.correction_band[1]))
-        return (self.band[0] / 3.0, self.band[1] + 1.0)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain form for run files (a callable gain is named, not serialised)."""
-        out = {}
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name in ("stop", "identification"):
-                v = asdict(v)
-            elif callable(v):
-                v = f"callable {getattr(v, '__name__', type(v).__name__)}"
-            elif isinstance(v, np.ndarray):
-                v = v.tolist()
-            elif isinstance(v, tuple):
-                v = list(v)
-            out[f.name] = v
-        return out
-
-
-# --------------------------------------------------------------------------- results
-@dataclass(frozen=True)
-class Identification:
-    """Outcome of :meth:`Replication.identify`.
-
-    Attributes:
-        frf: the final FRF as identified, legs -> the rig's sensors, with its coherences
-            and variances (in any iteration space; :attr:`Replication.model` holds it in
-            the iteration coordinates).
-        steps: the FRF of every identification step.
-        relative_change: band-total relative change of each step against the previous
-            (the first is against the nominal model).
-        level: excitation scale of each step relative to the target-level design (< 1
-            where the envelope forced it down).
-        drives, responses: the played records of the last step (legs, sensors).
-        play_time, compute_time: wall time, s.
-        played_duration: total played time of all steps, s.
-    """
-
-    frf: FRF
-    steps: tuple[FRF, ...]
-    relative_change: tuple[float, ...]
-    level: tuple[float, ...]
-    drives: tuple[TimeHistory, ...]
-    responses: tuple[TimeHistory, ...]
-    play_time: float
-    compute_time: float
-    played_duration: float
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "steps": len(self.steps), "relative_change": list(self.relative_change),
-            "level": list(self.level), "play_time_s": self.play_time,
-            "compute_time_s": self.compute_time, "played_duration_s": self.played_duration,
-            "frf": {"lines": self.frf.n_freq, "inputs": list(self.frf.input_names),
-                    "outputs": list(self.frf.output_names), **self.frf.metadata},
-        }
-
-
-@dataclass(frozen=True)
-class IterationResult:
-    """One iteration: the drive played, the response measured and its indicators.
-
-    Attributes:
-        iteration: 1-based count of plays after identification.
-        drive: leg extensions as played (the whole record), m.
-        drive_space: the same drive in iteration coordinates (poses in DOF space).
-        response: the rig's sensors as measured (whole record).
-        indicators: on the target span, in the target's channels.
-        gain_scale: factor the divergence guard applied to the gain for this drive.
-        best: True when this is the best iteration so far (lowest overall error).
-        status: the stop reason when this is the last iteration, else None.
-        correction_time, play_time, indicator_time: wall time, s.
-    """
-
-    iteration: int
-    drive: TimeHistory
-    drive_space: TimeHistory
-    response: TimeHistory
-    indicators: Indicators
-    gain_scale: float
-    best: bool
-    status: str | None
-    correction_time: float
-    play_time: float
-    indicator_time: float
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"iteration": self.iteration, "gain_scale": self.gain_scale, "best": self.best,
-                "status": self.status, "correction_time_s": self.correction_time,
-                "play_time_s": self.play_time, "indicator_time_s": self.indicator_time,
-                "indicators": self.indicators.to_dict()}
-
-
-@dataclass(frozen=True)
-class Verification:
-    """A repeat play of the best drive, with its indicators (not counted as an iteration)."""
-
-    drive: TimeHistory
-    response: TimeHistory
-    indicators: Indicators
-    best_iteration: int
-    play_time: float
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"best_iteration": self.best_iteration, "play_time_s": self.play_time,
-                "indicators": self.indicators.to_dict()}
-
-
-# --------------------------------------------------------------------------- module functions
-def correction(
-    error_spectrum: ComplexArray,
-    inverse: ComplexArray,
-    gain: FloatArray | float = 1.0,
-) -> ComplexArray:
-    """Drive correction spectrum ``H^-1 (Gain . Error)`` (eq. 7.2), line by line.
-
-    Args:
-        error_spectrum: ``(n_lines, n_resp)`` error DFT bins.
-        inverse: ``(n_lines, n_drive, n_resp)`` regularised inverse.
-        gain: scalar or ``(n_lines, n_resp)`` (per channel and frequency).
-
-    Returns ``(n_lines, n_drive)``.
-    """
-    e = np.asarray(error_spectrum) * gain
-    return np.einsum("fdr,fr->fd", inverse, e)
-
-
-@dataclass(frozen=True)
-class ReturnToRest:
-    """Balances the low-frequency content of a desired response on a non-periodic record.
-
-    A span of target acceleration, integrated from rest, leaves the platform with a
-    velocity and an offset that it would have to hold through the whole span (the
-    target's integral and first moment are not zero), and that must be undone
-    somewhere. On the record's DFT such drift is a sub-band component that the inverse
-    cannot realise, so it would reappear as a slow error at the span edges. Every
-    desired response (the target, each error) is therefore completed in the pads,
-    where errors do not count, by smooth (Hann) acceleration pulses per channel: two in
-    the lead-in that set the platform moving as the span needs, two in the end pad that
-    bring it home. Their amplitudes make, per channel and for the double integral of the
-    desired acceleration, the velocity and position zero at the end of the record and
-    zero on average over the span (the motion centred in the stroke). The completed
-    response has no content left below the band, so the circular inverse realises it.
-
-    Attributes:
-        pulses: ``(4, n)`` unit pulses (lead-in, lead-in, end, end).
-        weights: ``(4, n)`` linear functionals: end velocity, end position, span-mean
-            velocity, span-mean position of the double integral.
-        solve: ``(4, 4)`` pulse amplitudes per unit functional (negated).
-    """
-
-    pulses: FloatArray
-    weights: FloatArray
-    solve: FloatArray
-
-    def functionals(self, c: FloatArray) -> FloatArray:
-        """The four functionals of every channel of ``c`` ``(n, n_resp)``: ``(4, n_resp)``."""
-        return self.weights @ c
-
-    def apply(self, c: FloatArray) -> FloatArray:
-        """``c`` completed by the pulses that zero its functionals, ``(n, n_resp)``."""
-        alpha = -self.solve @ self.functionals(c)              # (4, n_resp)
-        return c + self.pulses.T @ alpha
-
-
-def return_to_rest(
-    n: int, sample_rate: float, *, span: slice, lead: tuple[int, int], tail: tuple[int, int],
-) -> ReturnToRest:
-    """A :class:`ReturnToRest` for a record of ``n`` samples.
-
-    Args:
-        span: the target span.
-        lead: sample range ``(start, stop)`` in the lead-in for two pulses.
-        tail: sample range ``(start, stop)`` in the end pad for two pulses; the record is
-            at rest from ``tail[1]`` on.
-    """
-    dt = 1.0 / sample_rate
-    t = np.arange(n) * dt
-    t_end = tail[1] * dt
-    a, b = span.start * dt, span.stop * dt
-    t_span = b - a
-    lo = np.maximum(t, a)
-    w = np.zeros((4, n))
-    before = t < t_end
-    w[0] = np.where(before, dt, 0.0)                                   # v(t_end)
-    w[1] = np.where(before, (t_end - t) * dt, 0.0)                     # p(t_end)
-    inside = t < b
-    w[2] = np.where(inside, (b - lo) / t_span * dt, 0.0)               # mean_span v
-    w[3] = np.where(inside, ((b - t) ** 2 - (lo - t) ** 2) / (2 * t_span) * dt, 0.0)  # mean_span p
-    pulses = np.zeros((4, n))
-    for i, (s0, s1) in enumerate((lead, tail)):
-        length = (s1 - s0) // 2
-        if length < 4:
-            raise ReplicationError("the pads are too short for the return pulses")
-        hann = np.hanning(length + 2)[1:-1]
-        pulses[2 * i, s0:s0 + length] = hann
-        pulses[2 * i + 1, s1 - length:s1] = hann
-    phi = w @ pulses.T                                                   # (4 functionals, 4 pulses)
-    return ReturnToRest(pulses=pulses, weights=w, solve=np.asarray(np.linalg.inv(phi), dtype=np.float64))
-
-
-def correct_drive(
-    drive: FloatArray,
-    error: FloatArray,
-    inverse: ComplexArray,
-    lines: NDArray[np.int64],
-    *,
-    gain: FloatArray | float = 1.0,
-    taper: FloatArray | None = None,
-    rest: ReturnToRest | None = None,
-) -> FloatArray:
-    """``Drive + H^-1 Error Gain`` on a whole record (eq. 7.2; eq. 7.1 with a zero drive).
-
-    Args:
-        drive: ``(n, n_drive)`` current drive record.
-        error: ``(n, n_resp)`` error record (desired minus response).
-        inverse: ``(len(lines), n_drive, n_resp)`` inverse at the DFT bins ``lines`` of an
-            ``n``-point DFT; other bins get no correction.
-        gain: scalar or ``(len(lines), n_resp)``.
-        taper: ``(n,)`` window multiplying the correction (ends exactly at home).
-        rest: completes the error with return pulses so that the correction ends at
-            home (non-periodic records).
-    """
-    n = drive.shape[0]
-    if rest is not None:
-        error = rest.apply(error)
-    spec = scipy.fft.rfft(error, axis=0)
-    corr = np.zeros((n // 2 + 1, drive.shape[1]), dtype=np.complex128)
-    corr[lines] = correction(spec[lines], inverse, gain)
-    delta = scipy.fft.irfft(corr, n, axis=0)
-    if taper is not None:
-        delta *= taper[:, None]
-    return drive + delta
-
-
-def secant_update(
-    h: ComplexArray,
-    delta_drive: ComplexArray,
-    delta_response: ComplexArray,
-    *,
-    half_width: int = 12,
-    regularisation: float = 0.1,
-) -> ComplexArray:
-    """Broyden-type (secant) update of a fine-grid FRF from one change of drive and response.
-
-    At each line the correction ``dH`` minimises, over the ``2 half_width + 1``
-    neighbouring lines ``j`` (the FRF is smooth on that scale, the drive changes point
-    in different directions there),
-    ``sum_j |dR_j - (H_j + dH) dD_j|^2 + lambda ||dH||^2`` with ``lambda`` =
-    ``regularisation`` times the mean ``|dD|^2`` of the neighbourhood: the secant
-    condition ``H_new dD = dR`` in the least-squares sense; a single line
-    (``half_width = 0``, ``regularisation -> 0``) is the classic rank-one Broyden update.
-    Directions the drive did not change in keep their model.
-
-    Args:
-        h: ``(n_lines, n_resp, n_drive)`` current model at consecutive DFT lines.
-        delta_drive: ``(n_lines, n_drive)`` change of the drive spectrum.
-        delta_response: ``(n_lines, n_resp)`` change of the response spectrum.
-
-    Returns the updated ``(n_lines, n_resp, n_drive)`` model.
-    """
-    d = np.asarray(delta_drive)
-    res = np.asarray(delta_response) - np.einsum("frd,fd->fr", h, d)
-    a = d[:, :, None] * d.conj()[:, None, :]            # (L, nd, nd) = dD dD^H
-    b = res[:, :, None] * d.conj()[:, None, :]          # (L, nr, nd) = res dD^H
-    a_sum = _moving_sum(a, half_width)
-    b_sum = _moving_sum(b, half_width)
-    n_d = d.shape[1]
-    lam = regularisation * np.einsum("fii->f", a_sum).real / n_d
-    lam = np.maximum(lam, np.finfo(float).tiny)
-    a_reg = a_sum + lam[:, None, None] * np.eye(n_d)[None]
-    # dH a_reg = b_sum  ->  a_reg^T dH^T = b_sum^T
-    dh = np.linalg.solve(a_reg.transpose(0, 2, 1), b_sum.transpose(0, 2, 1)).transpose(0, 2, 1)
-    return h + dh
-
-
-def _moving_sum(a: np.ndarray, half_width: int) -> np.ndarray:
-    """Sum over lines ``l - half_width .. l + half_width`` (clipped at the ends), axis 0."""
-    c = np.cumsum(a, axis=0)
-    c = np.concatenate([np.zeros_like(a[:1]), c], axis=0)
-    n = a.shape[0]
-    idx = np.arange(n)
-    hi = np.minimum(idx + half_width + 1, n)
-    lo = np.maximum(idx - half_width, 0)
-    return c[hi] - c[lo]
 
 
 # --------------------------------------------------------------------------- the engine
@@ -774,6 +310,11 @@ class Replication:
             self.backend.arm()
             self._armed = True
 
+    def adopt_backend(self, other: Replication) -> None:
+        """Take over what ``other`` (on the same backend) opened and armed, to release it."""
+        self._opened, self._armed = self._opened or other._opened, self._armed or other._armed
+        other._opened = other._armed = False
+
     def release(self) -> None:
         """Leave the backend as the engine found it: disarm it if the engine armed it (a
         FAULT or ESTOP stays latched for the operator to see), close it if the engine
@@ -891,40 +432,14 @@ class Replication:
                    input_units=self.space.drive_units, output_units=self.space.response_units)
 
     # ------------------------------------------------------------------ identification
-    def _target_psd(self, nperseg: int) -> tuple[FloatArray, ComplexArray]:
-        from shakerlab.twr.estimate import cross_spectra
-
-        t_space = self.space.convert(self._target_data, self.target_kind, self.space.kind)
-        bl = band_limit(t_space, self.fs, self.options.band)
-        n = min(nperseg, bl.shape[0])
-        spec = cross_spectra(bl, bl, self.fs, nperseg=n)
-        s = spec.gyy.copy()
-        floor = self.options.identification.floor
-        f = spec.frequencies
-        inband = (f >= self.options.band[0]) & (f <= self.options.band[1])
-        diag = np.einsum("foo->fo", s).real
-        mean = diag[inband].mean(axis=0)
-        low = np.maximum(floor**2 * mean[None, :] - diag, 0.0)
-        idx = np.arange(s.shape[1])
-        s[:, idx, idx] += low
-        return f, s
-
-    def _excitation_band(self) -> tuple[float, float]:
-        opts = self.options
-        clo, chi = opts.corrected_band
-        return (max(min(opts.band[0] / 2.0, clo), 1e-3),
-                min(chi + opts.transition[1], self.fs / 2.0 * 0.95))
-
     def identify(self) -> Identification:
         """Identify the rig's FRF in iteration coordinates at the targets' operating level.
 
         The identification runs in leg coordinates whatever the iteration space (drives
         ``leg1..leg6``, responses the rig's sensors), and the FRF is then mapped with
         :meth:`Space.from_legs` (the returned identification keeps the leg-space FRF, with
-        its coherences and variances). Independent pose excitations, the alternative,
-        gave on the simulated hexapod an FRF that changed by 94 % between the two
-        identification steps (22 % leg by leg) and a first correction that diverged
-        (condition XVIII worst DOF 1.6 -> 7.7).
+        its coherences and variances): where the rig's non-linearities act, and a
+        well-conditioned input at every line.
 
         Each step designs an excitation whose drives have the spectra the targets need
         through the current model (the nominal model first), independent between drives
@@ -932,137 +447,7 @@ class Replication:
         equals the targets' (times ``level``) and down to the envelope margin; plays it;
         estimates the FRF. The result becomes the replication model.
         """
-        if self.space.kind != "sensor":
-            in_legs = Replication(self.rig, self.backend, self.target,
-                                  options=replace(self.options, space="sensor"))
-            ident = in_legs.identify()
-            self.use_model(ident)
-            return ident
-        io = self.options.identification
-        self._ensure_armed()
-        steps: list[FRF] = []
-        changes: list[float] = []
-        levels: list[float] = []
-        play_time = compute_time = played = 0.0
-        drives: list[TimeHistory] = []
-        responses: list[TimeHistory] = []
-        previous: FRF | None = None
-        for step in range(io.steps):
-            t0 = time.perf_counter()
-            records, design, level = self._design_excitation(previous, step)
-            compute_time += time.perf_counter() - t0
-            drives, responses, resp_space = [], [], []
-            for legs, _ in records:
-                t1 = time.perf_counter()
-                resp = self.backend.play(self._leg_history(legs))
-                play_time += time.perf_counter() - t1
-                played += legs.shape[0] / self.fs
-                drives.append(self._leg_history(legs))
-                responses.append(resp)
-                resp_space.append(self.space.responses(
-                    np.column_stack([resp.column(n) for n in self.rig.response_names])))
-            t0 = time.perf_counter()
-            frf = self._estimate(records, resp_space, design)
-            compute_time += time.perf_counter() - t0
-            reference = previous if previous is not None else FRF(
-                self._prior_on(frf.frequencies), frf.frequencies, frf.input_names, frf.output_names)
-            changes.append(frf.relative_change(reference, self.options.band)[1])
-            levels.append(level)
-            steps.append(frf)
-            previous = frf
-        assert previous is not None
-        t0 = time.perf_counter()
-        self.use_model(previous)
-        compute_time += time.perf_counter() - t0
-        return Identification(
-            frf=previous, steps=tuple(steps), relative_change=tuple(changes), level=tuple(levels),
-            drives=tuple(drives), responses=tuple(responses), play_time=play_time,
-            compute_time=compute_time, played_duration=played,
-        )
-
-    def _design_excitation(
-        self, previous: FRF | None, step: int
-    ) -> tuple[list[tuple[FloatArray, FloatArray]], Any, float]:
-        io = self.options.identification
-        band = self._excitation_band()
-        seg = io.period if io.kind == "multisine" else io.nperseg
-        f_psd, s_tt = self._target_psd(seg)
-        h_model = self._model_on(previous, f_psd)
-        hinv = pseudo_inverse(h_model, rcond=self.options.rcond, output_weights=self.weights)
-        density = shaped_density(s_tt, hinv)                  # (n_f, n_in) on the Welch grid
-        seed = io.phase_seed + 7919 * step
-        n_in = len(self.space.drive_names)
-        if io.kind == "multisine":
-            def dens(f: FloatArray) -> FloatArray:
-                return np.column_stack([np.interp(f, f_psd, density[:, i]) for i in range(n_in)])
-
-            design: Any = orthogonal_multisine(
-                n_in, sample_rate=self.fs, period=io.period, band=band, density=dens,
-                n_realisations=io.n_realisations, n_periods=io.n_periods, settle=io.settle,
-                fade=io.fade, seed=seed)
-            # predicted response RMS over the measured lines, per output
-            hl = self._model_on(previous, design.frequencies)
-            y = np.einsum("loi,rmli->rmlo", hl, design.spectra)
-            pred = np.sqrt(np.mean(2.0 * np.sum(np.abs(y) ** 2, axis=2), axis=(0, 1))) / design.period
-            raw = list(design.signals())
-        else:
-            n = int(round(io.duration * self.fs))
-            def dens(f: FloatArray) -> FloatArray:
-                return np.column_stack([np.interp(f, f_psd, density[:, i]) for i in range(n_in)])
-
-            x = band_limited_noise(n, n_in, sample_rate=self.fs, band=band, density=dens,
-                                   fade=io.fade, seed=seed)
-            f_n = np.asarray(np.fft.rfftfreq(n, 1.0 / self.fs), dtype=np.float64)
-            sel = (f_n >= band[0]) & (f_n <= band[1])
-            hl = self._model_on(previous, f_n[sel])
-            xs = np.fft.rfft(x, axis=0)[sel]
-            y = np.einsum("loi,li->lo", hl, xs)
-            pred = np.sqrt(2.0 * np.sum(np.abs(y) ** 2, axis=0)) / n
-            design = None
-            raw = [x]
-        ratio = self.target_rms / np.maximum(pred, 1e-300)
-        scale = float(np.exp(np.mean(np.log(ratio)))) * io.level
-        # down to the envelope margin, never up
-        level = 1.0
-        records: list[tuple[FloatArray, FloatArray]] = []
-        for _ in range(8):
-            records = [(self.space.legs(scale * level * r), scale * level * r) for r in raw]
-            usage = max(self._envelope_usage(legs) for legs, _ in records)
-            if usage <= io.envelope_margin:
-                break
-            level *= 0.97 * io.envelope_margin / usage
-        else:
-            raise ReplicationError("identification excitation cannot be brought inside the envelope")
-        for legs, _ in records:
-            self._check_envelope(legs, "identification excitation")
-        if design is not None:
-            design = design.scaled(scale * level)
-        return records, design, level
-
-    def _envelope_usage(self, legs: FloatArray) -> float:
-        env = self.rig.envelope
-        vel = np.gradient(legs, 1.0 / self.fs, axis=0)
-        acc = np.gradient(vel, 1.0 / self.fs, axis=0)
-        return float(max(np.max(np.abs(legs)) / env.half_stroke,
-                         np.max(np.abs(vel) / env.max_velocity[None, :]),
-                         np.max(np.abs(acc)) / env.max_acceleration))
-
-    def _estimate(self, records: list[tuple[FloatArray, FloatArray]],
-                  resp_space: list[FloatArray], design: Any) -> FRF:
-        io = self.options.identification
-        names_in, names_out = self.space.drive_names, self.space.response_names
-        if io.kind == "multisine":
-            frf = multisine(
-                [r for _, r in records], resp_space, sample_rate=self.fs, period=design.period,
-                start=design.start, n_periods=design.n_periods, lines=design.lines,
-                n_realisations=design.n_realisations, input_names=names_in, output_names=names_out,
-                input_units=self.space.drive_units, output_units=self.space.response_units)
-            return frf
-        drive = self._history_of(records[0][1], names_in, self.space.drive_units)
-        resp = self._history_of(resp_space[0], names_out, self.space.response_units)
-        est = h1 if io.estimator == "H1" else hv
-        frf = est(drive, resp, nperseg=io.nperseg)
-        return frf.band(*self._excitation_band())
+        return identification.identify(self)
 
     # ------------------------------------------------------------------ iteration
     def initial_drive(self) -> FloatArray:
@@ -1203,8 +588,8 @@ class Replication:
         base = self._model_on(self.model, self.line_frequencies)
         a = sum(d[:, :, None] * d.conj()[:, None, :] for d, _ in self._pairs)
         b = sum(r[:, :, None] * d.conj()[:, None, :] for d, r in self._pairs)
-        a_sum = _moving_sum(np.asarray(a), self.options.update_lines)
-        b_sum = _moving_sum(np.asarray(b), self.options.update_lines)
+        a_sum = moving_sum(np.asarray(a), self.options.update_lines)
+        b_sum = moving_sum(np.asarray(b), self.options.update_lines)
         n_d = a_sum.shape[1]
         lam = self.options.update_regularisation * np.einsum("fii->f", a_sum).real / n_d
         lam = np.maximum(lam, np.finfo(float).tiny)
@@ -1218,7 +603,7 @@ class Replication:
         spec = scipy.fft.rfft(error, axis=0)[self.lines] * self.weights[None, :]
         power = np.sum(np.abs(spec) ** 2, axis=1)
         half = int(round(0.5 * self.options.guard_bandwidth * self.n_record / self.fs))
-        return _moving_sum(power, max(half, 0))
+        return moving_sum(power, max(half, 0))
 
     def _guarded_base(self, drive: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(drive, error) to correct from after a diverging iteration (divergence guard).

@@ -1,0 +1,215 @@
+"""The engine's configuration: :class:`IdentificationOptions` (the identification's
+excitation and estimator) and :class:`ReplicationOptions` (space, band, record layout,
+inverse, gain, model update, stop), keyword-only and validated when built."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from shakerlab.errors import ReplicationError
+from shakerlab.twr.indicators import DEFAULT_BAND, StopCriteria
+from shakerlab.twr.space import SPACES
+
+FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
+
+
+Gain = float | Sequence[float] | Callable[[FloatArray], ArrayLike]
+
+
+# --------------------------------------------------------------------------- options
+def _check(cond: bool, msg: str) -> None:
+    if not cond:
+        raise ReplicationError(msg)
+
+
+@dataclass(frozen=True, kw_only=True)
+class IdentificationOptions:
+    """How the rig is identified.
+
+    Attributes:
+        kind: ``"multisine"`` (orthogonal random-phase multisines, periodic, estimator of
+            thesis eq. 3.6) or ``"noise"`` (band-limited Gaussian noise, H1/Hv).
+        period: multisine period, samples (line spacing ``fs / period``).
+        n_periods: steady multisine periods per experiment (>= 2 gives the noise variance).
+        n_realisations: multisine phase realisations (>= 2 gives the distortion variance).
+            Four by default: the rig's non-linear distortions (seal friction, valve
+            flow) act as noise on the best linear approximation and only averaging
+            over phase realisations removes them; with two, single lines of the
+            second step's FRF could be off enough to make an iteration diverge there.
+        settle: multisine cyclic prefix discarded for transients, s.
+        fade: fade-in/out of every identification record, s.
+        duration: noise record length, s.
+        nperseg: Welch segment of the noise estimators, samples.
+        estimator: ``"H1"`` or ``"Hv"`` for noise.
+        steps: identification steps; each re-shapes the excitation with the previous
+            step's FRF (the first uses the nominal model of the rig file). Two by
+            default: the nominal model misjudges the rig where its inner loops and oil
+            columns resonate, so the first excitation reaches the operating level only
+            roughly; the second, shaped through the identified FRF, does (on the
+            simulated hexapod it halves the first iterations' errors for XVIII).
+        level: excitation level relative to the targets' (1: the rig responds at the
+            targets' RMS, the operating level).
+        floor: lowest amplitude used for shaping, relative to each channel's band mean
+            (the target PSD is floored at ``floor**2`` times its band mean), so that no
+            line is left to be identified from the rig's non-linear distortions alone.
+        envelope_margin: excitation is scaled down until it uses at most this share of
+            stroke, velocity and acceleration.
+        phase_seed: seed of the multisine phases (or of the noise excitation); the
+            backend's sensor-noise seed is the backend's own ``seed``.
+    """
+
+    kind: str = "multisine"
+    period: int = 4096
+    n_periods: int = 2
+    n_realisations: int = 4
+    settle: float = 1.0
+    fade: float = 0.5
+    duration: float = 60.0
+    nperseg: int = 4096
+    estimator: str = "H1"
+    steps: int = 2
+    level: float = 1.0
+    floor: float = 0.2
+    envelope_margin: float = 0.9
+    phase_seed: int = 0
+
+    def __post_init__(self) -> None:
+        _check(self.kind in ("multisine", "noise"), f"identification kind {self.kind!r} is not 'multisine' or 'noise'")
+        _check(self.period >= 64 and self.nperseg >= 64, "identification period and nperseg must be >= 64 samples")
+        _check(self.n_periods >= 1 and self.n_realisations >= 1 and self.steps >= 1,
+               "identification n_periods, n_realisations and steps must be >= 1")
+        _check(self.settle >= 0 and self.fade >= 0 and self.duration > 0, "identification times must be >= 0")
+        _check(self.estimator in ("H1", "Hv"), f"estimator {self.estimator!r} is not 'H1' or 'Hv'")
+        _check(self.level > 0 and 0 <= self.floor < 1 and 0 < self.envelope_margin <= 1,
+               "identification level > 0, 0 <= floor < 1, 0 < envelope_margin <= 1 required")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReplicationOptions:
+    """Options of a replication (validated; keyword-only).
+
+    Attributes:
+        space: ``"sensor"`` (leg drives -> the rig's sensors, classic TWR) or ``"dof"``
+            (platform poses through the exact inverse kinematics at every pose ->
+            rigid-body accelerations, the default). Either way the rig is identified
+            leg by leg (:meth:`Replication.identify`), so both iterate with the same
+            FRF. Which converges where is measured in the README (The TWR engine's
+            defaults).
+        band: replication band, Hz; every indicator is computed in it.
+        correction_band: the lines (Hz) corrected at full weight; default
+            ``(band[0] / 3, band[1] + 1)``: a little wider than the band, because the
+            span error, zero-padded into the record, spreads by about ``1 / T_span``.
+        transition: widths (Hz) of the raised-cosine ramps to zero outside the
+            correction band (smooth drives in time).
+        gain: correction gain (eq. 7.1, 7.2): a scalar, one per response channel
+            (iteration space), or a callable ``f (n,) -> (n,)`` or ``(n, n_resp)``
+            (frequency-dependent). Below 1 it damps the over-correction a strongly
+            non-linear rig provokes; 0.8 is a good compromise on the simulated hexapod.
+        weighting: ``"rms"`` (errors divided by each target channel's RMS), None, or
+            ``n_resp`` explicit weights.
+        rcond, tikhonov: regularisation of the inverse (:func:`~shakerlab.twr.inverse.pseudo_inverse`).
+        pad: rest (non-periodic) or cyclic lead-in/out (periodic) before and after the target, s.
+        fade: taper of the drive at both ends of the played record, s.
+        periodic: treat the target as one period of a periodic signal.
+        resample: resample a target whose rate is not the rig's (else an error).
+        model_update: ``"secant"`` (Broyden-type update from each iteration's change of
+            drive and response), ``"reestimate"`` (local re-estimation from all
+            iterations' drives and responses) or None.
+        update_lines: half-width (lines of the record's DFT) of the neighbourhood the
+            model update pools.
+        update_regularisation: weight of the current model in the update, relative to
+            the data.
+        stop: stop criteria (tolerance on the true RMS ratio, patience, divergence).
+        divergence_gain: factor on the gain after a diverging iteration.
+        guard_bandwidth: width (Hz) of the bands the divergence guard compares. A
+            diverging iteration usually blows up in one narrow band (a line the model
+            misjudges near a lightly damped mode); when it does, the guard returns to
+            the best drive and lowers the gain in the bands whose weighted error grew
+            by more than the divergence factor only, and keeps the progress made
+            elsewhere. 0 reverts the whole drive and lowers the gain everywhere.
+        identification: :class:`IdentificationOptions`.
+        psd_bands, fatigue, comfort, wohler_exponent: indicator options.
+    """
+
+    space: str = "dof"
+    band: tuple[float, float] = DEFAULT_BAND
+    correction_band: tuple[float, float] | None = None
+    transition: tuple[float, float] = (0.05, 1.0)
+    gain: Gain = 0.8
+    weighting: str | Sequence[float] | None = "rms"
+    rcond: float = 1e-3
+    tikhonov: float = 0.0
+    pad: float = 2.0
+    fade: float = 0.5
+    periodic: bool = False
+    resample: bool = False
+    model_update: str | None = "secant"
+    update_lines: int = 12
+    update_regularisation: float = 0.1
+    stop: StopCriteria = field(default_factory=StopCriteria)
+    divergence_gain: float = 0.5
+    guard_bandwidth: float = 1.0
+    identification: IdentificationOptions = field(default_factory=IdentificationOptions)
+    psd_bands: tuple[float, ...] | None = None
+    fatigue: bool = True
+    comfort: bool = True
+    wohler_exponent: float = 5.0
+
+    def __post_init__(self) -> None:
+        _check(self.space in SPACES, f"space {self.space!r} is not one of {SPACES}")
+        lo, hi = self.band
+        _check(0 < lo < hi, f"band {self.band!r} must satisfy 0 < low < high Hz")
+        clo, chi = self.corrected_band
+        _check(0 < clo <= lo and chi >= hi, f"correction band {self.corrected_band!r} must contain "
+               f"the band {self.band!r}")
+        _check(self.transition[0] >= 0 and self.transition[1] >= 0 and self.transition[0] < clo,
+               f"transition {self.transition!r} must be >= 0 and below {clo:g} Hz")
+        if not callable(self.gain):
+            g = np.asarray(self.gain, dtype=float)
+            _check(bool(g.ndim <= 1 and np.all(np.isfinite(g)) and np.all(g > 0) and np.all(g <= 2)),
+                   f"gain {self.gain!r} must be positive numbers up to 2")
+        if isinstance(self.weighting, str):
+            _check(self.weighting == "rms", f"weighting {self.weighting!r} is not 'rms', None or weights")
+        elif self.weighting is not None:
+            w = np.asarray(self.weighting, dtype=float)
+            _check(bool(w.ndim == 1 and np.all(np.isfinite(w)) and np.all(w > 0)),
+                   "weighting weights must be positive numbers")
+        _check(self.rcond >= 0 and self.tikhonov >= 0, "rcond and tikhonov must be >= 0")
+        _check(self.pad >= 0 and self.fade >= 0, "pad and fade must be >= 0 s")
+        _check(self.periodic or self.pad >= self.fade, "pad must be at least fade for a non-periodic target")
+        _check(self.model_update in (None, "secant", "reestimate"),
+               f"model_update {self.model_update!r} is not 'secant', 'reestimate' or None")
+        _check(self.update_lines >= 1 and self.update_regularisation >= 0,
+               "update_lines >= 1 and update_regularisation >= 0 required")
+        _check(0 < self.divergence_gain < 1, "divergence_gain must lie in (0, 1)")
+        _check(self.guard_bandwidth >= 0, "guard_bandwidth must be >= 0 Hz")
+        _check(self.wohler_exponent > 0, "wohler_exponent must be > 0")
+
+    @property
+    def corrected_band(self) -> tuple[float, float]:
+        """The correction band (Hz), with its default filled in."""
+        if self.correction_band is not None:
+            return (float(self.correction_band[0]), float(self.correction_band[1]))
+        return (self.band[0] / 3.0, self.band[1] + 1.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain form for run files (a callable gain is named, not serialised)."""
+        out = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in ("stop", "identification"):
+                v = asdict(v)
+            elif callable(v):
+                v = f"callable {getattr(v, '__name__', type(v).__name__)}"
+            elif isinstance(v, np.ndarray):
+                v = v.tolist()
+            elif isinstance(v, tuple):
+                v = list(v)
+            out[f.name] = v
+        return out

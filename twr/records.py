@@ -1,0 +1,109 @@
+"""What the engine returns: the identification (:class:`Identification`, with the
+measurement floor :class:`NoiseFloor`), one play of the iteration
+(:class:`IterationResult`) and the verification play (:class:`Verification`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shakerlab.twr.frf import FRF
+from shakerlab.twr.indicators import Indicators
+
+if TYPE_CHECKING:
+    from shakerlab.signals import TimeHistory
+
+FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class Identification:
+    """Outcome of :meth:`Replication.identify`.
+
+    Attributes:
+        frf: the final FRF as identified, legs -> the rig's sensors, with its coherences
+            and variances (in any iteration space; :attr:`Replication.model` holds it in
+            the iteration coordinates).
+        steps: the FRF of every identification step.
+        relative_change: band-total relative change of each step against the previous
+            (the first is against the nominal model).
+        level: excitation scale of each step relative to the target-level design (< 1
+            where the envelope forced it down).
+        drives, responses: the played records of the last step (legs, sensors).
+        play_time, compute_time: wall time, s.
+        played_duration: total played time of all steps, s.
+    """
+
+    frf: FRF
+    steps: tuple[FRF, ...]
+    relative_change: tuple[float, ...]
+    level: tuple[float, ...]
+    drives: tuple[TimeHistory, ...]
+    responses: tuple[TimeHistory, ...]
+    play_time: float
+    compute_time: float
+    played_duration: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "steps": len(self.steps), "relative_change": list(self.relative_change),
+            "level": list(self.level), "play_time_s": self.play_time,
+            "compute_time_s": self.compute_time, "played_duration_s": self.played_duration,
+            "frf": {"lines": self.frf.n_freq, "inputs": list(self.frf.input_names),
+                    "outputs": list(self.frf.output_names), **self.frf.metadata},
+        }
+
+
+@dataclass(frozen=True)
+class IterationResult:
+    """One iteration: the drive played, the response measured and its indicators.
+
+    Attributes:
+        iteration: 1-based count of plays after identification.
+        drive: leg extensions as played (the whole record), m.
+        drive_space: the same drive in iteration coordinates (poses in DOF space).
+        response: the rig's sensors as measured (whole record).
+        indicators: on the target span, in the target's channels.
+        gain_scale: factor the divergence guard applied to the gain for this drive.
+        best: True when this is the best iteration so far (lowest overall error).
+        status: the stop reason when this is the last iteration, else None.
+        correction_time, play_time, indicator_time: wall time, s.
+    """
+
+    iteration: int
+    drive: TimeHistory
+    drive_space: TimeHistory
+    response: TimeHistory
+    indicators: Indicators
+    gain_scale: float
+    best: bool
+    status: str | None
+    correction_time: float
+    play_time: float
+    indicator_time: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"iteration": self.iteration, "gain_scale": self.gain_scale, "best": self.best,
+                "status": self.status, "correction_time_s": self.correction_time,
+                "play_time_s": self.play_time, "indicator_time_s": self.indicator_time,
+                "indicators": self.indicators.to_dict()}
+
+
+@dataclass(frozen=True)
+class Verification:
+    """A repeat play of the best drive, with its indicators (not counted as an iteration)."""
+
+    drive: TimeHistory
+    response: TimeHistory
+    indicators: Indicators
+    best_iteration: int
+    play_time: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"best_iteration": self.best_iteration, "play_time_s": self.play_time,
+                "indicators": self.indicators.to_dict()}
