@@ -2,7 +2,8 @@
 
 Transport: python-can (``can.Bus``) and the ``canopen`` package for NMT, SDO, EMCY and
 heartbeat reception; the cyclic PDOs are packed by :mod:`.cia408` (their layout is
-documented there) and sent on the bus directly. Meaning: :mod:`.cia408`.
+documented there) and sent on the bus directly. Meaning: :mod:`.cia408`. The nodes'
+EDS, SDO configuration, device checks and probe: :mod:`.canconfig`.
 
 Bus settings follow python-can's configuration conventions: explicit ``interface``,
 ``channel``, ``bitrate`` arguments first, then python-can's own configuration
@@ -56,14 +57,15 @@ import struct
 import threading
 import time
 import uuid
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from shakerlab.drivers import canconfig
 from shakerlab.drivers import cia408 as c4
 from shakerlab.drivers.base import RigInterface, RigState
+from shakerlab.drivers.canconfig import NodeView
 from shakerlab.drivers.daq import Clock, DaqClient
 from shakerlab.drivers.errors import (
     EmergencyStopError,
@@ -88,10 +90,6 @@ EMCY_MEANING = {
     0x8200: "PDO configuration error",
 }
 _channel_ids = itertools.count(1)
-
-#: NMT states in a heartbeat (CiA 301)
-NMT_STATE_NAMES = {c4.NMT_STATE_BOOTUP: "BOOTUP", c4.NMT_STATE_STOPPED: "STOPPED",
-                   c4.NMT_STATE_OPERATIONAL: "OPERATIONAL", c4.NMT_STATE_PREOPERATIONAL: "PRE-OPERATIONAL"}
 
 
 def bus_config(rig: Rig, *, interface: str | None = None, channel: Any = None,
@@ -119,25 +117,6 @@ def bus_config(rig: Rig, *, interface: str | None = None, channel: Any = None,
     if not cfg.get("bitrate"):
         cfg["bitrate"] = hw.can_bitrate
     return cfg
-
-
-class _NodeView:
-    """What the host knows about one valve node."""
-
-    def __init__(self, node_id: int, leg: int, name: str) -> None:
-        self.id = node_id
-        self.leg = leg
-        self.name = name
-        self.status = 0
-        self.actual = 0
-        self.tpdo_time = -1.0
-        self.tpdos = 0
-        self.heartbeat_time: float | None = None
-        self.nmt_state = -1
-        self.emcy: list[tuple[float, int]] = []
-
-    def label(self) -> str:
-        return f"valve node {self.id} ({self.name})"
 
 
 class CanRig(RigInterface):
@@ -207,7 +186,7 @@ class CanRig(RigInterface):
             self.profile = c4.PROFILES[name]
         except KeyError:
             raise RigInterfaceError(f"valve profile {name!r} is not one of {', '.join(c4.PROFILES)}") from None
-        self.eds_paths = self._eds_paths(valve_eds)
+        self.eds_paths = canconfig.eds_paths(self, valve_eds)
         self.valve_network = valve_network
         self.sdo_timeout = float(sdo_timeout)
         self.fs = float(rig.sample_rate)
@@ -217,7 +196,7 @@ class CanRig(RigInterface):
         env = rig.envelope
         self.transmitter = CycleTransmitter(self._send_cycle, sample_rate=self.fs,
                                             max_velocity=env.max_velocity, max_acceleration=env.max_acceleration)
-        self.views = [_NodeView(nid, leg, rig.drive_names[leg]) for leg, nid in enumerate(self.node_ids)]
+        self.views = [NodeView(nid, leg, rig.drive_names[leg]) for leg, nid in enumerate(self.node_ids)]
         self._by_tpdo = {c4.TPDO1_BASE + v.id: v for v in self.views}
         self._bus: Any = None
         self._network: Any = None
@@ -247,123 +226,16 @@ class CanRig(RigInterface):
         self._rx_realtime = False
         self.eds: list[Any] = []
 
-    def _eds_paths(self, given: Any) -> list[Path]:
-        """One EDS path per node: the argument, the rig file's, or (virtual only) the virtual valve's."""
-        from shakerlab.drivers.virtual import VALVE_EDS
-
-        if given is None:
-            paths = list(self.rig.hardware.valve_eds)
-        elif isinstance(given, (str, Path)):
-            paths = [Path(given)] * 6
-        else:
-            paths = [Path(p) for p in given]
-        if not paths and self.virtual:
-            paths = [VALVE_EDS] * 6
-        if len(paths) != 6:
-            raise RigInterfaceError(f"{self.rig.source}: hardware.valve_eds: name the EDS (CiA 306) of the valve "
-                                    "nodes (one path for all, or six)")
-        return paths
-
-    def _read_eds(self) -> list[list[str]]:
-        """Read every node's EDS, choose the PDO layout they allow; per node, what does not fit the profile."""
-        self.eds = []
-        shared = True
-        for v, path in zip(self.views, self.eds_paths, strict=True):
-            try:
-                od = c4.load_eds(path, v.id)
-            except ValueError as exc:
-                raise RigInterfaceError(f"{v.label()}: {exc}") from None
-            self.eds.append(od)
-            # shared setpoint frames need the device to skip the other legs' slots
-            shared = shared and c4.eds_entry(od, self.profile.dummy >> 16, 0) is not None
-        self.layout = c4.PdoLayout(self.profile, shared=shared)
-        return [c4.check_eds(od, self.profile, self.layout) for od in self.eds]
-
-    def _plan(self) -> None:
-        """Read and check the EDS of every node; choose the PDO layout and check it fits the bus.
-
-        Raises RigInterfaceError (one line: node, file, object, mismatch) before the bus is used.
-        """
-        for v, path, problems in zip(self.views, self.eds_paths, self._read_eds(), strict=True):
-            if problems:
-                raise RigInterfaceError(f"{v.label()}: EDS {path}: {problems[0]} for valve profile "
-                                        f"{self.profile.name!r}" + (f" (and {len(problems) - 1} more)"
-                                                                    if len(problems) > 1 else ""))
-        bitrate = float(self.bus_settings.get("bitrate") or 1e6)
-        load = c4.bus_load(self.layout, rate=self.fs, bitrate=bitrate, heartbeat_period=self.heartbeat_period)
-        if load["load"] > c4.MAX_BUS_LOAD:
-            top = c4.max_rate(self.layout, bitrate=bitrate, heartbeat_period=self.heartbeat_period)
-            how = ("setpoint frames per node (the EDS has no INT32 dummy mapping, [DummyUsage] Dummy0004)"
-                   if not self.layout.shared else "shared setpoint frames")
-            raise RigInterfaceError(
-                f"{self.rig.source}: valve profile {self.profile.name!r} with {how} needs "
-                f"{load['load']:.1%} of {bitrate / 1e6:g} Mbit/s at {self.fs:g} Hz (limit "
-                f"{c4.MAX_BUS_LOAD:.0%}); this bus carries it up to {top:.0f} Hz: choose rig.sample_rate <= "
-                f"{top:.0f} Hz, a higher hardware.can_bitrate, or valves with INT32 dummy mapping")
-
     # ============================================================ probe
     def probe(self, *, listen: float = 0.3) -> list[dict[str, Any]]:
         """Every node's identity, profile, NMT and device state, and the EDS checks -- nothing moves.
 
         Opens the bus (and, virtual, the devices), listens ``listen`` s for heartbeats and
         reads by SDO only: 0x1000, 0x1017, 0x1018:1-4, 0x6041, 0x6042, 0x6043, then the
-        live object check of :meth:`_check_device`. No NMT command, control word or PDO is
+        live object check of :func:`.canconfig.check_device`. No NMT command, control word or PDO is
         sent. The backend must be closed; it is closed again afterwards.
         """
-        if self.state is not RigState.CLOSED:
-            raise RigInterfaceError("probe a closed backend (it would reconfigure an open bus)")
-        eds_problems = self._read_eds()
-        out: list[dict[str, Any]] = []
-        try:
-            if self.virtual:
-                self._start_virtual()
-            self._connect()
-            time.sleep(listen)
-            for v, problems in zip(self.views, eds_problems, strict=True):
-                out.append(self._probe_node(v, problems))
-        finally:
-            self._disconnect()
-        return out
-
-    def _probe_node(self, v: _NodeView, eds_problems: list[str]) -> dict[str, Any]:
-        import canopen
-
-        info: dict[str, Any] = {"node": v.id, "leg": v.name, "eds": str(self.eds_paths[v.leg]),
-                                "eds_problems": eds_problems,
-                                "heartbeat_state": NMT_STATE_NAMES.get(v.nmt_state) if v.heartbeat_time else None}
-        sdo = self._remote[v.id].sdo
-
-        def read(index: int, sub: int, fmt: str) -> int | None:
-            try:
-                return int(struct.unpack(fmt, bytes(sdo.upload(index, sub))[:struct.calcsize(fmt)])[0])
-            except (canopen.SdoAbortedError, struct.error):
-                return None
-
-        try:
-            dtype = read(c4.DEVICE_TYPE, 0, "<I")
-        except canopen.SdoCommunicationError:
-            info.update(responds=False, problem="no SDO response (node id, bitrate, termination, power?)")
-            return info
-        info["responds"] = True
-        info["device_type"] = None if dtype is None else f"0x{dtype:08X}"
-        info["device_profile"] = None if dtype is None else dtype & 0xFFFF
-        info["identity"] = {name: read(c4.IDENTITY, sub, "<I")
-                            for sub, name in ((1, "vendor_id"), (2, "product_code"), (3, "revision"), (4, "serial"))}
-        info["heartbeat_ms"] = read(c4.HEARTBEAT_PRODUCER_TIME, 0, "<H")
-        sw = read(c4.STATUS_WORD, 0, "<H")
-        info["status_word"] = None if sw is None else f"0x{sw:04X}"
-        try:
-            info["device_state"] = None if sw is None else c4.decode_status_word(sw).value
-        except ValueError as exc:
-            info["device_state"] = str(exc)
-        info["device_mode"] = read(c4.DEVICE_MODE, 0, "<b")
-        info["control_mode"] = read(c4.CONTROL_MODE, 0, "<b")
-        try:
-            self._check_device(v)
-            info["problem"] = eds_problems[0] if eds_problems else None
-        except RigInterfaceError as exc:
-            info["problem"] = str(exc).split(": ", 1)[-1]
-        return info
+        return canconfig.probe(self, listen=listen)
 
     # ============================================================ clock
     def _now(self) -> float:
@@ -380,17 +252,17 @@ class CanRig(RigInterface):
     # ============================================================ open / close
     def _open(self) -> None:
         try:
-            self._plan()
+            canconfig.plan(self)
             if self.virtual:
                 self._start_virtual()
             self._connect()
             self._broadcast_nmt(c4.NMT_RESET_COMMUNICATION)
             self._wait_heartbeats(5.0)
             for v in self.views:
-                self._configure(v)
+                canconfig.configure(self, v)
             self._broadcast_nmt(c4.NMT_START)
             self._control(c4.DeviceState.DISABLED)
-            self._expect_state(c4.DeviceState.DISABLED, "after start")
+            canconfig.expect_state(self, c4.DeviceState.DISABLED, "after start")
             self.daq = DaqClient(self._daq_path(), self.daq_baudrate)
             info = self.daq.read_info()
             n = len(self.rig.response_names)
@@ -497,142 +369,12 @@ class CanRig(RigInterface):
         raise RigTimeoutError(f"no boot-up or heartbeat from {', '.join(missing)} within {timeout:g} s")
 
     # ============================================================ SDO configuration
-    def _sdo_write(self, v: _NodeView, index: int, sub: int, fmt: str, value: int) -> None:
-        import canopen
-
-        try:
-            self._remote[v.id].sdo.download(index, sub, struct.pack(fmt, value))
-        except (canopen.SdoAbortedError, canopen.SdoCommunicationError) as exc:
-            raise RigInterfaceError(f"{v.label()}: SDO write 0x{index:04X}:{sub} = {value}: {exc}") from None
-
-    def _sdo_read(self, v: _NodeView, index: int, sub: int, fmt: str) -> int:
-        import canopen
-
-        try:
-            data = self._remote[v.id].sdo.upload(index, sub)
-        except (canopen.SdoAbortedError, canopen.SdoCommunicationError) as exc:
-            raise RigInterfaceError(f"{v.label()}: SDO read 0x{index:04X}:{sub}: {exc}") from None
-        return int(struct.unpack(fmt, data[:struct.calcsize(fmt)])[0])
-
-    def _sdo_try(self, v: _NodeView, index: int, sub: int) -> bytes | str:
-        """The raw bytes of ``index:sub`` on the device, or why it could not be read."""
-        import canopen
-
-        try:
-            return bytes(self._remote[v.id].sdo.upload(index, sub))
-        except canopen.SdoAbortedError as exc:
-            return f"SDO abort 0x{exc.code:08X}"
-        except canopen.SdoCommunicationError as exc:
-            raise RigInterfaceError(f"{v.label()}: SDO read 0x{index:04X}:{sub}: {exc}") from None
-
-    def _check_device(self, v: _NodeView) -> None:
-        """The live device against its EDS and the profile: device type, identity, every needed
-        object present with the EDS's size, and (standard profile) the position scaling."""
-        dtype = self._sdo_read(v, c4.DEVICE_TYPE, 0, "<I")
-        if dtype & 0xFFFF != c4.DEVICE_PROFILE_408:
-            raise RigInterfaceError(f"{v.label()}: device type 0x{dtype:08X} (object 0x1000) is profile "
-                                    f"{dtype & 0xFFFF}, not a CiA 408 device")
-        od = self.eds[v.leg]
-        path = self.eds_paths[v.leg]
-        for sub, what in ((1, "vendor-ID"), (2, "product code")):
-            var = c4.eds_entry(od, c4.IDENTITY, sub)
-            if var is None or var.default is None:
-                continue
-            got = self._sdo_try(v, c4.IDENTITY, sub)
-            if isinstance(got, bytes) and len(got) >= 4:
-                live = struct.unpack_from("<I", got)[0]
-                if live != int(var.default):
-                    raise RigInterfaceError(f"{v.label()}: object 0x1018:{sub} ({what}) is 0x{live:08X} on the "
-                                            f"device, 0x{int(var.default):08X} in its EDS {path}")
-        for need in c4.required_objects(self.profile):
-            var = c4.eds_entry(od, need.index, need.sub)
-            if var is None or not var.readable:
-                continue
-            got = self._sdo_try(v, need.index, need.sub)
-            size = c4.data_type_size(need.data_type)
-            if isinstance(got, str):
-                raise RigInterfaceError(f"{v.label()}: object {need.label} ({need.name}) is in the EDS but not "
-                                        f"on the device ({got})")
-            if len(got) != size:
-                raise RigInterfaceError(f"{v.label()}: object {need.label} ({need.name}) has {len(got)} bytes on "
-                                        f"the device, its EDS says {c4.DATA_TYPE_NAMES[need.data_type]} ({size})")
-        if self.profile.scale == "device":
-            codecs = []
-            for index in (self.profile.setpoint[0], self.profile.actual[0]):
-                unit = self._sdo_read(v, index, 2, "<B")
-                prefix = self._sdo_read(v, index, 3, "<b")
-                try:
-                    codecs.append(c4.PositionCodec.from_unit(unit, prefix, self.profile.bits))
-                except ValueError as exc:
-                    raise RigInterfaceError(f"{v.label()}: object 0x{index:04X}:2/3 (unit, prefix): {exc}") from None
-            if codecs[0] != codecs[1]:
-                raise RigInterfaceError(f"{v.label()}: setpoint and actual value scales differ "
-                                        f"({codecs[0].lsb:g} m, {codecs[1].lsb:g} m per count)")
-            self.codecs[v.leg] = codecs[0]
-
-    def _configure(self, v: _NodeView) -> None:
-        self._check_device(v)
-        env = self.rig.envelope
-        lay = self.layout
-        frame, _ = lay.slot(v.leg)
-        cob = lay.cob_id(frame)
-        ctrl = self.profile.control_cob_id
-        w = self._sdo_write
-        w(v, c4.HEARTBEAT_PRODUCER_TIME, 0, "<H", int(round(self.heartbeat_period * 1000)))
-        if c4.eds_entry(self.eds[v.leg], c4.SYNC_COUNTER_OVERFLOW, 0) is not None:
-            w(v, c4.SYNC_COUNTER_OVERFLOW, 0, "<B", c4.SYNC_COUNTER_MAX)
-        # RPDO1: the setpoint frame, this node's slot, synchronous, deadline monitored
-        w(v, c4.RPDO_COMM, 1, "<I", 0x80000000 | cob)
-        w(v, c4.RPDO_MAP, 0, "<B", 0)
-        mapping = lay.rpdo_mapping(v.leg)
-        for i, entry in enumerate(mapping, start=1):
-            w(v, c4.RPDO_MAP, i, "<I", entry)
-        w(v, c4.RPDO_MAP, 0, "<B", len(mapping))
-        w(v, c4.RPDO_COMM, 2, "<B", 1)
-        w(v, c4.RPDO_COMM, 5, "<H", int(round(self.rpdo_timeout * 1000)))
-        w(v, c4.RPDO_COMM, 1, "<I", cob)
-        # RPDO2: the broadcast control word, event-driven
-        w(v, c4.RPDO_COMM + 1, 1, "<I", 0x80000000 | ctrl)
-        w(v, c4.RPDO_MAP + 1, 0, "<B", 0)
-        w(v, c4.RPDO_MAP + 1, 1, "<I", c4.CONTROL_MAPPING[0])
-        w(v, c4.RPDO_MAP + 1, 0, "<B", 1)
-        w(v, c4.RPDO_COMM + 1, 2, "<B", 255)
-        w(v, c4.RPDO_COMM + 1, 1, "<I", ctrl)
-        # TPDO1: status, actual (counter); every 2nd SYNC, staggered
-        w(v, c4.TPDO_COMM, 1, "<I", 0x80000000 | (c4.TPDO1_BASE + v.id))
-        w(v, c4.TPDO_MAP, 0, "<B", 0)
-        tmap = self.profile.tpdo_mapping
-        for i, entry in enumerate(tmap, start=1):
-            w(v, c4.TPDO_MAP, i, "<I", entry)
-        w(v, c4.TPDO_MAP, 0, "<B", len(tmap))
-        w(v, c4.TPDO_COMM, 2, "<B", lay.every)
-        w(v, c4.TPDO_COMM, 6, "<B", lay.tpdo_start(v.leg))
-        w(v, c4.TPDO_COMM, 1, "<I", c4.TPDO1_BASE + v.id)
-        # CiA 408 device configuration
-        w(v, c4.DEVICE_MODE, 0, "<b", c4.DEVICE_MODE_BUS)
-        w(v, c4.CONTROL_MODE, 0, "<b", c4.CONTROL_MODE_AXIS_POSITION)
-        w(v, c4.AXIS_POSITION_HOLD_SETPOINT, 1, "<i", 0)
-        if c4.eds_entry(self.eds[v.leg], c4.STOP_TRAJECTORY, 2) is not None:
-            # manufacturer-specific (0x2100): only a device that documents it gets it
-            w(v, c4.STOP_TRAJECTORY, 1, "<I", int(0.5 * float(np.min(env.max_velocity)) * 1e6))
-            w(v, c4.STOP_TRAJECTORY, 2, "<I", int(0.5 * env.max_acceleration * 1e3))
 
     def _broadcast_nmt(self, command: int) -> None:
         self._send(c4.NMT_COB_ID, bytes([command, 0]))
 
     def _control(self, target: c4.DeviceState, *, reset: bool = False) -> None:
         self._send(self.profile.control_cob_id, struct.pack("<H", c4.control_word(target, reset=reset)))
-
-    def _expect_state(self, want: c4.DeviceState, when: str) -> None:
-        bad = []
-        for v in self.views:
-            sw = self._sdo_read(v, c4.STATUS_WORD, 0, "<H")
-            v.status = sw
-            st = c4.decode_status_word(sw)
-            if st is not want:
-                bad.append(f"{v.label()} is {st.value} (status 0x{sw:04X})")
-        if bad:
-            raise RigFaultError(f"valves not {want.value} {when}: " + "; ".join(bad))
 
     # ============================================================ frames
     def _send(self, cob_id: int, data: bytes) -> None:
@@ -672,14 +414,14 @@ class CanRig(RigInterface):
         v.tpdo_time = self._now()
         v.tpdos += 1
 
-    def _heartbeat_handler(self, v: _NodeView) -> Any:
+    def _heartbeat_handler(self, v: NodeView) -> Any:
         def handler(can_id: int, data: bytearray, timestamp: float) -> None:
             self._count_rx(len(data))
             v.heartbeat_time = self._now()
             v.nmt_state = data[0] & 0x7F if data else -1
         return handler
 
-    def _emcy_handler(self, v: _NodeView) -> Any:
+    def _emcy_handler(self, v: NodeView) -> Any:
         def handler(entry: Any) -> None:
             self._count_rx(8)
             v.emcy.append((self._now(), int(entry.code)))
@@ -749,7 +491,7 @@ class CanRig(RigInterface):
         self._control(c4.DeviceState.HOLD, reset=True)
         self._control(c4.DeviceState.HOLD)
         self._settle_hold("arming")
-        self._expect_state(c4.DeviceState.HOLD, "when arming")
+        canconfig.expect_state(self, c4.DeviceState.HOLD, "when arming")
         home = self._encode(np.zeros(6))
         for cob, data in self.layout.pack_setpoints(home):
             self._send(cob, data)
@@ -766,7 +508,7 @@ class CanRig(RigInterface):
             self.transmitter.start()
         try:
             self._control(c4.DeviceState.ACTIVE)
-            self._expect_state(c4.DeviceState.ACTIVE, "when arming")
+            canconfig.expect_state(self, c4.DeviceState.ACTIVE, "when arming")
         except BaseException:
             self._control(c4.DeviceState.HOLD)
             self.transmitter.stop()
@@ -793,7 +535,7 @@ class CanRig(RigInterface):
         while True:
             busy = []
             for v in self.views:
-                sw = self._sdo_read(v, c4.STATUS_WORD, 0, "<H")
+                sw = canconfig.sdo_read(self, v, c4.STATUS_WORD, 0, "<H")
                 v.status = sw
                 if sw & c4.SW_RAMP_RUNNING:
                     busy.append(v)
