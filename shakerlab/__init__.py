@@ -42,8 +42,8 @@ _API: dict[str, str] = {
     "open_backend": "shakerlab.drivers:open_backend",
     # the TWR engine
     "Replication": "shakerlab.twr.iteration:Replication",
-    "ReplicationOptions": "shakerlab.twr.iteration:ReplicationOptions",
-    "IdentificationOptions": "shakerlab.twr.iteration:IdentificationOptions",
+    "ReplicationOptions": "shakerlab.twr.options:ReplicationOptions",
+    "IdentificationOptions": "shakerlab.twr.options:IdentificationOptions",
     "StopCriteria": "shakerlab.twr.indicators:StopCriteria",
     "Indicators": "shakerlab.twr.indicators:Indicators",
     "FRF": "shakerlab.twr.frf:FRF",

@@ -13,9 +13,9 @@ from shakerlab.synth import bundled_target as bundled_target
 from shakerlab.twr.frf import FRF as FRF
 from shakerlab.twr.indicators import Indicators as Indicators
 from shakerlab.twr.indicators import StopCriteria as StopCriteria
-from shakerlab.twr.iteration import IdentificationOptions as IdentificationOptions
 from shakerlab.twr.iteration import Replication as Replication
-from shakerlab.twr.iteration import ReplicationOptions as ReplicationOptions
+from shakerlab.twr.options import IdentificationOptions as IdentificationOptions
+from shakerlab.twr.options import ReplicationOptions as ReplicationOptions
 from shakerlab.twr.replicate import replicate as replicate
 
 __version__: str

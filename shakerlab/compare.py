@@ -77,12 +77,14 @@ class Comparison:
         }
 
 
-def indicator_rows(ind: Indicators) -> list[dict[str, Any]]:
+def indicator_rows(ind: Indicators, floor: Any = None, tolerance: Any = None) -> list[dict[str, Any]]:
     """One JSON object per channel: ``name``, ``unit``, ``rms_error_ratio`` sqrt(sum e^2/sum t^2),
     ``energy_error_ratio`` sum e^2/sum t^2 (thesis eq. 7.3), ``rms_response_ratio``,
     ``response_energy_ratio`` (eq. 7.4), ``target_rms``, ``response_rms`` and, with the
     comfort values, ``weighting``, ``weighted_rms_target``, ``weighted_rms_response``,
-    ``vdv_target``, ``vdv_response``."""
+    ``vdv_target``, ``vdv_response``; with ``floor`` and ``tolerance`` (per channel, a
+    replication's), ``floor`` (the measurement floor) and ``tolerance`` (what the channel is
+    judged against)."""
     rows = []
     for j, name in enumerate(ind.names):
         row: dict[str, Any] = {
@@ -95,6 +97,10 @@ def indicator_rows(ind: Indicators) -> list[dict[str, Any]]:
             "target_rms": float(ind.target_rms[j]),
             "response_rms": float(ind.response_rms[j]),
         }
+        if floor is not None:
+            row["floor"] = float(floor[j])
+        if tolerance is not None:
+            row["tolerance"] = float(tolerance[j])
         if ind.weighted_rms is not None and ind.vdv is not None and ind.weightings is not None:
             row.update(weighting=ind.weightings[j],
                        weighted_rms_target=float(ind.weighted_rms[0][j]),

@@ -342,6 +342,20 @@ class RunFile:
                                    str(g.attrs["timestamp"]),
                                    read_history(g["drive_space"]) if "drive_space" in g else None, summary)
 
+    def iteration_indicators(self, index: int) -> tuple[Indicators, Indicators, dict[str, Any]]:
+        """The indicators per sensor channel and per DOF of complete iteration ``index`` and its
+        summary (``gain_scale``, ``status``, times; ``floor`` and ``tolerance`` per channel and
+        DOF where the engine measured a floor), without reading its drive or response."""
+        with self._read() as fh:
+            key = f"iterations/{index:04d}"
+            if key not in fh or not bool(fh[key].attrs.get("complete", False)):
+                raise RunFileError(f"{self.path}: holds no complete iteration {index}")
+            version = int(fh.attrs["format_version"])
+            record = json.loads(fh[key].attrs["indicators"])
+        channels, dofs = self._indicators(record, version, f"{key}: indicators")
+        summary = {k: v for k, v in record.items() if k not in ("channels", "dofs", "indicators")}
+        return channels, dofs, summary
+
     def verification(self) -> VerificationRecord | None:
         with self._read() as fh:
             if "verification" not in fh:

@@ -205,40 +205,17 @@ def options_from_dict(data: dict[str, Any]) -> ReplicationOptions:
 
 
 # --------------------------------------------------------------------------- validation
-#: level at which :func:`check_reach` judges a target on the rig file's nominal model: the
-#: nominal model is not the rig, so a target is refused before identification only when
-#: even this share of it is beyond reach (closer calls are the identified model's)
-REACH_CHECK_LEVEL = 0.8
-
-
 def check_reach(rep: Replication) -> None:
-    """Refuse, before anything is identified or played, a target clearly beyond the rig's reach.
-
-    The engine's initial drive (eq. 7.1) of the target at :data:`REACH_CHECK_LEVEL` of
-    its level is computed through the rig file's nominal model
-    (:meth:`shakerlab.twr.space.Space.prior`: servo lag, rigid platform, tilted gravity)
-    and checked against the envelope, as the engine checks every drive. The margin is
-    there because the nominal model is not the rig: a target near the limit may pass on
-    the identified model and not on the nominal one (the README's "The TWR engine's
-    defaults" gives the levels measured on the simulated Leuven rig).
+    """Refuse, before anything is identified or played, a target clearly beyond the rig's reach
+    (:meth:`~shakerlab.twr.iteration.Replication.reachability`: the rig file's nominal model).
 
     Raises:
-        ReplicationError: naming the leg, the limit, the excess and the time in the target.
+        ReplicationError: naming the leg or the supply, the limit, the excess and the time in
+            the target.
     """
-    from shakerlab.twr.frf import FRF
-    from shakerlab.twr.iteration import Replication
-
-    target = rep.target.with_data(np.asarray(rep.target.data) * REACH_CHECK_LEVEL)
-    probe = Replication(rep.rig, rep.backend, target, options=rep.options)
-    f = probe.line_frequencies
-    probe.use_model(FRF(probe.space.prior(f), f, probe.space.drive_names, probe.space.response_names))
-    try:
-        probe.initial_drive()
-    except ReplicationError as exc:
-        detail = str(exc).split("beyond the rig's reach: ", 1)[-1]
-        raise ReplicationError(
-            f"target is beyond the rig's reach: even at {REACH_CHECK_LEVEL:.0%} of its level, the "
-            f"initial drive on the rig file's nominal model leaves the envelope: {detail}") from None
+    reason = rep.reachability()
+    if reason is not None:
+        raise ReplicationError(reason)
 
 
 def validate(session: Session) -> Replication:
@@ -308,11 +285,12 @@ def resume_from(run: RunFile, rep: Replication) -> None:
 
 def iteration_recorder(run: RunFile, rep: Replication) -> Callable[[IterationResult], None]:
     """What writes each completed iteration to the run file, before the next is computed."""
-    from shakerlab.twr.replicate import channel_and_dof_indicators
+    from shakerlab.twr.replicate import channel_and_dof_indicators, floors_and_tolerances
 
     def record(result: IterationResult) -> None:
         sens, dof = channel_and_dof_indicators(rep, result.response)
         summary = {k: v for k, v in result.to_dict().items() if k != "indicators"}
+        summary.update(floors_and_tolerances(rep, sens, dof))
         run.append_iteration(result.iteration, result.drive, result.response, channels=sens, dofs=dof,
                              summary=summary, drive_space=result.drive_space)
 
@@ -334,6 +312,7 @@ class Outcome:
     drive_header: dict[str, str] | None = None
     report_path: Path | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    history: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -343,7 +322,27 @@ class Outcome:
             "drive_file": str(self.drive_path) if self.drive_path else None,
             "drive_header": self.drive_header,
             "report": str(self.report_path) if self.report_path else None, "timings_s": self.timings,
+            "history": self.history,
         }
+
+
+def history_rows(run: RunFile) -> list[dict[str, Any]]:
+    """One object per play in the run file: the worst DOF or channel of the target's kind,
+    relative to its tolerance too, and the gain the engine used (the shape of convergence)."""
+    rows = []
+    for k in run.iteration_indices():
+        channels, dofs, summary = run.iteration_indicators(k)
+        kind = "dofs" if len(dofs.names) else "channels"
+        ind = dofs if kind == "dofs" else channels
+        if not len(ind.names):
+            continue
+        j = int(np.argmax(ind.rms_ratio))
+        tol = summary.get("tolerance", {}).get(kind)
+        rows.append({"iteration": int(k), "worst_rms_error_ratio": float(ind.rms_ratio[j]),
+                     "worst_name": str(ind.names[j]), "gain": float(summary.get("gain_scale", 1.0)),
+                     "worst_over_tolerance": float(np.max(ind.rms_ratio / np.asarray(tol)))
+                     if tol is not None else None})
+    return rows
 
 
 def _run(session: Session, run: RunFile, rep: Replication, *, identify: bool) -> Outcome:
@@ -355,6 +354,7 @@ def _run(session: Session, run: RunFile, rep: Replication, *, identify: bool) ->
     record also keeps the target's span in the drive and the band, which the drive
     file's header carries.
     """
+    from shakerlab.twr.replicate import floors
     from shakerlab.twr.replicate import replicate as loop
 
     done = loop(rep, identify=identify, progress=session.progress,
@@ -365,9 +365,11 @@ def _run(session: Session, run: RunFile, rep: Replication, *, identify: bool) ->
                            converged=verdict.converged, reason=verdict.reason,
                            span=(rep.span.start, rep.span.stop - rep.span.start), band=rep.options.band,
                            best_iteration=ver.best_iteration)
+    fl_s, fl_d = floors(rep)
     return Outcome(verdict.converged, verdict.reason, done.last.iteration, ver.best_iteration,
-                   indicator_rows(done.channels), indicator_rows(done.dofs), rep.options.band,
-                   rep.options.stop.tolerance, run.path, timings=done.timings)
+                   indicator_rows(done.channels, fl_s, verdict.channel_tolerances),
+                   indicator_rows(done.dofs, fl_d, verdict.dof_tolerances), rep.options.band,
+                   rep.options.stop.tolerance, run.path, timings=done.timings, history=history_rows(run))
 
 
 def replicate(session: Session, run_path: Path, *, settings: dict[str, Any] | None = None,

@@ -53,17 +53,17 @@ def test_the_readme_script_identifies_iterates_and_writes_the_drive(tmp_path: Pa
     imports = [ln for ln in script.splitlines() if re.match(r"\s*(import|from)\s", ln)]
     assert imports == ["import shakerlab as sl"]
     # shorter than the README's run (the main job's 82 s, six iterations): an 8 s excerpt of
-    # the target, one multisine realisation in one step, two iterations
+    # the target, two iterations; the identification is the default one (with fewer
+    # realisations or steps the engine's first drives on this excerpt are worse than none)
     short = script.replace('sl.read(sl.bundled_target("IX"))', 'sl.read(sl.bundled_target("IX"))[:6400]', 1)
-    short = short.replace("sl.ReplicationOptions()", "sl.ReplicationOptions(identification=sl.IdentificationOptions("
-                          "n_realisations=1, steps=1), stop=sl.StopCriteria(max_iterations=2))", 1)
+    short = short.replace("sl.ReplicationOptions()", "sl.ReplicationOptions(stop=sl.StopCriteria(max_iterations=2))", 1)
     assert short.count("[:6400]") == 1 and short.count("max_iterations=2") == 1
     (tmp_path / "script.py").write_text(short, encoding="utf-8")
     proc = subprocess.run([sys.executable, "script.py"], cwd=tmp_path, capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr
     errors = [float(v) for v in re.findall(r"iteration \d+: worst true RMS error ratio ([0-9.]+)", proc.stdout)]
-    assert len(errors) == 2 and errors[1] < errors[0]      # the second drive is better than the first
+    assert len(errors) == 2 and errors[1] < errors[0] < 1.0   # better than no drive, then better still
     drive = io.read(tmp_path / "drive.drv")
     rig = shakerlab.load_rig()
     assert drive.names == rig.drive_names and drive.sample_rate == rig.sample_rate

@@ -38,16 +38,18 @@ def _indicators(names: list[str], ratios: list[float]):  # type: ignore[no-untyp
 
 
 def test_converged_means_every_dof_and_every_sensor_channel() -> None:
+    rep = Replication(RIG, LinearPlant(RIG), _target(), fatigue=False, comfort=False)   # no floor measured
+    n = len(RIG.response_names)
     dofs = _indicators(list(DOF_NAMES), [0.01, 0.02, 0.03, 0.01, 0.02, 0.049])
-    ok = _indicators(["a1", "a2"], [0.01, 0.04])
-    bad = _indicators(["a1", "a2"], [0.01, 0.07])
-    assert judge(ok, dofs, 0.05).converged
-    v = judge(bad, dofs, 0.05, status="stalled")
-    assert not v.converged and v.worst_name == "a2"
-    assert v.worst_value == pytest.approx(0.07, rel=1e-3)
-    assert "a2" in v.reason and "stalled" in v.reason
+    ok = _indicators(list(RIG.response_names), [0.01] * (n - 1) + [0.04])
+    bad = _indicators(list(RIG.response_names), [0.01] * (n - 1) + [0.07])
+    assert judge(rep, ok, dofs).converged
+    v = judge(rep, bad, dofs, status="stalled")
+    assert not v.converged and v.worst_name == RIG.response_names[-1]
+    assert v.worst_value == pytest.approx(0.07, rel=1e-3) and v.worst_limit == 0.05
+    assert RIG.response_names[-1] in v.reason and "stalled" in v.reason
     worse_dof = _indicators(list(DOF_NAMES), [0.01, 0.02, 0.03, 0.01, 0.02, 0.051])
-    assert not judge(ok, worse_dof, 0.05).converged
+    assert not judge(rep, ok, worse_dof).converged
 
 
 @pytest.mark.parametrize("start", [RigState.CLOSED, RigState.DISARMED, RigState.ARMED])

@@ -19,7 +19,9 @@ from shakerlab.twr.excitation import band_limited_noise, orthogonal_multisine, s
 from shakerlab.twr.frf import FRF
 from shakerlab.twr.indicators import band_limit
 from shakerlab.twr.inverse import pseudo_inverse
-from shakerlab.twr.records import Identification
+from shakerlab.twr.options import MIN_IDENTIFICATION_USAGE
+from shakerlab.twr.records import Identification, NoiseFloor
+from shakerlab.twr.update import correct_drive
 
 if TYPE_CHECKING:
     from shakerlab.signals import TimeHistory
@@ -31,6 +33,9 @@ ComplexArray = NDArray[np.complex128]
 
 def identify(rep: Replication) -> Identification:
     """:meth:`Replication.identify <shakerlab.twr.iteration.Replication.identify>` (what and why: there)."""
+    reason = rep.reachability()
+    if reason is not None:
+        raise ReplicationError(reason)
     if rep.space.kind != "sensor":
         in_legs = type(rep)(rep.rig, rep.backend, rep.target, options=replace(rep.options, space="sensor"))
         ident = in_legs.identify()
@@ -71,13 +76,30 @@ def identify(rep: Replication) -> Identification:
         previous = frf
     assert previous is not None
     t0 = time.perf_counter()
-    rep.use_model(previous)
-    compute_time += time.perf_counter() - t0
-    return Identification(
+    noise = noise_floor(rep, resp_space, design)
+    ident = Identification(
         frf=previous, steps=tuple(steps), relative_change=tuple(changes), level=tuple(levels),
         drives=tuple(drives), responses=tuple(responses), play_time=play_time,
-        compute_time=compute_time, played_duration=played,
+        compute_time=0.0, played_duration=played, noise=noise,
     )
+    rep.use_model(ident)
+    return replace(ident, compute_time=compute_time + time.perf_counter() - t0)
+
+
+def noise_floor(rep: Replication, resp_space: list[FloatArray], design: Any) -> NoiseFloor | None:
+    """The noise of one play from the multisine periods of the last step (None for noise)."""
+    from shakerlab.sensors import dof_matrix
+    from shakerlab.twr.estimate import period_noise
+
+    if design is None or design.n_periods < 2:
+        return None
+    kw = dict(sample_rate=rep.fs, period=design.period, start=design.start, n_periods=design.n_periods,
+              band=rep.options.band)
+    sensor = period_noise(resp_space, **kw)
+    d = dof_matrix(rep.rig)
+    dof = period_noise([r @ d.T for r in resp_space], **kw)
+    return NoiseFloor(tuple(map(float, sensor)), tuple(map(float, dof)),
+                      (float(rep.options.band[0]), float(rep.options.band[1])))
 
 
 def design_excitation(
@@ -104,6 +126,9 @@ def design_excitation(
         hl = rep._model_on(previous, design.frequencies)
         y = np.einsum("loi,rmli->rmlo", hl, design.spectra)
         pred = np.sqrt(np.mean(2.0 * np.sum(np.abs(y) ** 2, axis=2), axis=(0, 1))) / design.period
+        wl = (2 * np.pi * design.frequencies) ** 2
+        v_design = float(np.sum(np.mean(2.0 * np.sum(wl[None, None, :, None] * np.abs(design.spectra) ** 2,
+                                                     axis=2), axis=(0, 1)))) / design.period**2
         raw = list(design.signals())
     else:
         n = int(round(io.duration * rep.fs))
@@ -118,19 +143,39 @@ def design_excitation(
         xs = np.fft.rfft(x, axis=0)[sel]
         y = np.einsum("loi,li->lo", hl, xs)
         pred = np.sqrt(2.0 * np.sum(np.abs(y) ** 2, axis=0)) / n
+        v_design = float(np.sum(np.gradient(x, 1.0 / rep.fs, axis=0) ** 2)) / n
         design = None
         raw = [x]
-    ratio = rep.target_rms / np.maximum(pred, 1e-300)
-    scale = float(np.exp(np.mean(np.log(ratio)))) * io.level
-    # down to the envelope margin, never up
+    if io.level_rule == "velocity":
+        # the legs move as fast as the target's drive makes them move (leg velocity RMS
+        # over the six legs): the seal friction is linearised where the target lives
+        s_dd = np.einsum("fio,fop,fjp->fij", hinv, s_tt, hinv.conj())
+        w2 = (2 * np.pi * f_psd) ** 2
+        v_target = float(np.sum(w2[:, None] * np.einsum("fii->fi", s_dd).real) * (f_psd[1] - f_psd[0]))
+        scale = float(np.sqrt(v_target / max(v_design, 1e-300))) * io.level
+    else:
+        ratio = rep.target_rms / np.maximum(pred, 1e-300)
+        scale = float(np.exp(np.mean(np.log(ratio)))) * io.level
+    # down to the envelope margin, never up; and never further into the envelope than the
+    # target's own drive goes (through this model): the rig is identified where the
+    # target takes it, not near end stops, flow limits or kinematic extremes it never meets
+    margin = io.envelope_margin
+    if io.level_rule == "velocity":
+        zero = np.zeros((rep.n_record, len(rep.space.drive_names)))
+        t_inv = pseudo_inverse(rep._model_on(previous, rep.line_frequencies), rcond=rep.options.rcond,
+                               output_weights=rep.weights, window=rep.window)
+        t_drive = correct_drive(zero, rep._desired, t_inv, rep.lines, taper=rep.taper, rest=rep._rest)
+        u_target = envelope_usage(rep, rep.space.legs(rep._played(t_drive)), acceleration=False)
+        margin = min(margin, max(u_target, MIN_IDENTIFICATION_USAGE))
     level = 1.0
     records: list[tuple[FloatArray, FloatArray]] = []
     for _ in range(8):
         records = [(rep.space.legs(scale * level * r), scale * level * r) for r in raw]
-        usage = max(envelope_usage(rep, legs) for legs, _ in records)
-        if usage <= io.envelope_margin:
+        usage = max(max(envelope_usage(rep, legs, acceleration=False) / margin,
+                        envelope_usage(rep, legs) / io.envelope_margin) for legs, _ in records)
+        if usage <= 1.0:
             break
-        level *= 0.97 * io.envelope_margin / usage
+        level *= 0.97 / usage
     else:
         raise ReplicationError("identification excitation cannot be brought inside the envelope")
     for legs, _ in records:
@@ -140,13 +185,14 @@ def design_excitation(
     return records, design, level
 
 
-def envelope_usage(rep: Replication, legs: FloatArray) -> float:
+def envelope_usage(rep: Replication, legs: FloatArray, *, acceleration: bool = True) -> float:
+    """The largest share of stroke, velocity (and acceleration) ``legs`` use."""
     env = rep.rig.envelope
     vel = np.gradient(legs, 1.0 / rep.fs, axis=0)
-    acc = np.gradient(vel, 1.0 / rep.fs, axis=0)
-    return float(max(np.max(np.abs(legs)) / env.half_stroke,
-                     np.max(np.abs(vel) / env.max_velocity[None, :]),
-                     np.max(np.abs(acc)) / env.max_acceleration))
+    use = max(np.max(np.abs(legs)) / env.half_stroke, np.max(np.abs(vel) / env.max_velocity[None, :]))
+    if acceleration:
+        use = max(use, np.max(np.abs(np.gradient(vel, 1.0 / rep.fs, axis=0))) / env.max_acceleration)
+    return float(use)
 
 
 def estimate(rep: Replication, records: list[tuple[FloatArray, FloatArray]],

@@ -41,6 +41,21 @@ model where the drive moved (:func:`secant_update`), a Broyden-type quasi-Newton
 iteration; on the simulated hexapod it is what brings condition IX within 5 % in 5
 iterations.
 
+Operating level. The identification excites the legs independently, as fast as the
+target's drive moves them (:attr:`IdentificationOptions.level_rule`), but no further into
+the envelope than that drive goes: the rig's main non-linearity, seal friction, acts on
+leg velocity, and a model identified with slower legs sees it as damping of the
+oil-column modes that the target's drive, its legs sliding, does not meet; such a model
+predicts a correction's effect at 6-15 Hz several times too small, and corrections
+there diverge.
+
+Floor and stop. The identification's multisine periods are one drive played again and
+again; their scatter is the noise of one play (:class:`NoiseFloor`). A channel whose
+noise over its target RMS (its floor) exceeds ``tolerance / floor_factor`` is judged
+against ``floor_factor`` times its floor (:meth:`StopCriteria.tolerances`). A target the
+rig file's nominal model shows beyond the envelope or the supply flow is refused before
+identification (:meth:`Replication.reachability`).
+
 Counting: every play of a drive after identification is one iteration, the initial
 drive being the first. Indicators are computed on the target span in the target's own
 channels, target and response band-limited alike to the replication band.
@@ -71,8 +86,8 @@ from shakerlab.twr.excitation import fade_window
 from shakerlab.twr.frf import FRF
 from shakerlab.twr.indicators import Indicators, band_limit, compute_indicators, stop_reason
 from shakerlab.twr.inverse import band_window, pseudo_inverse
-from shakerlab.twr.options import IdentificationOptions, ReplicationOptions
-from shakerlab.twr.records import Identification, IterationResult, Verification
+from shakerlab.twr.options import REACH_CHECK_LEVEL, IdentificationOptions, ReplicationOptions
+from shakerlab.twr.records import Identification, IterationResult, NoiseFloor, Verification
 from shakerlab.twr.space import Space, target_kind
 from shakerlab.twr.update import (
     ReturnToRest,
@@ -91,6 +106,7 @@ if TYPE_CHECKING:
 __all__ = [
     "Identification",
     "IdentificationOptions",
+    "NoiseFloor",
     "IterationResult",
     "Replication",
     "ReplicationOptions",
@@ -104,7 +120,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
-
 
 # --------------------------------------------------------------------------- the engine
 class Replication:
@@ -163,6 +178,7 @@ class Replication:
         self._layout()
         self._prepare_target()
         self.model: FRF | None = None
+        self.noise: NoiseFloor | None = None       # the noise of one play (identification)
         self._h: ComplexArray | None = None        # fine-grid model (n_lines, n_resp, n_drive)
         self._hinv: ComplexArray | None = None
         self._drive: FloatArray | None = None      # next drive record, iteration space
@@ -353,13 +369,14 @@ class Replication:
         assert self.play_window is not None
         return drive[idx] * self.play_window[:, None]
 
-    def _check_envelope(self, legs: FloatArray, what: str) -> None:
+    def _envelope_messages(self, legs: FloatArray) -> list[str]:
+        """What in leg extensions ``legs`` (the played record) exceeds the rig file's envelope or
+        supply flow, one phrase per limit, times in the target's time; empty when within."""
+        from shakerlab.drivecheck import supply_flow
+
         env = self.rig.envelope
         report = check_extensions(legs, self.fs, half_stroke=env.half_stroke,
                                   max_velocity=env.max_velocity, max_acceleration=env.max_acceleration)
-        if report.ok:
-            self.backend.check_envelope(legs, what=what)
-            return
         msgs = []
         for label, unit, arr, limit in (
             ("stroke", "m", report.stroke_excess, env.half_stroke),
@@ -377,11 +394,69 @@ class Replication:
                 f"{arr[k, leg]:.4g} {unit} ({100 * arr[k, leg] / lim:.0f} %) at t = {t_target:.3f} s "
                 f"of the target ({count} samples over the limit)"
             )
+        flow = supply_flow(self.rig, legs)
+        if not flow.ok:
+            worst = int(np.argmax(flow.deficit))
+            msgs.append(
+                f"the supply: the legs would draw up to {np.max(flow.flow) * 6e4:.0f} l/min against the pump's "
+                f"{self.rig.hydraulics.pump_flow * 6e4:.0f} l/min and empty the accumulator's usable "
+                f"{flow.usable * 1e3:.2f} l by {(flow.deficit[worst] - flow.usable) * 1e3:.2f} l at "
+                f"t = {(worst - self.n_pad) / self.fs:.3f} s of the target")
+        return msgs
+
+    def _check_envelope(self, legs: FloatArray, what: str) -> None:
+        msgs = self._envelope_messages(legs)
+        if not msgs:
+            self.backend.check_envelope(legs, what=what)
+            return
         raise ReplicationError(f"{what}: the target is beyond the rig's reach: " + "; ".join(msgs))
+
+    def reachability(self) -> str | None:
+        """Why the rig cannot replicate the target, from the rig file's nominal model; None if it can.
+
+        The drive :data:`REACH_CHECK_LEVEL` of the target needs through the nominal model
+        (:meth:`Space.prior`: kinematics, the servo lag at the nominal bandwidth, tilted
+        gravity; full gain) is checked against stroke, velocity, acceleration and supply
+        flow: what can be told before anything moves. :meth:`identify` refuses an
+        unreachable target with this reason; the identified model judges the closer calls
+        (every drive is checked before it is played).
+        """
+        opts = self.options
+        hinv = pseudo_inverse(self._model_on(None, self.line_frequencies), rcond=opts.rcond,
+                              tikhonov=opts.tikhonov, output_weights=self.weights, window=self.window)
+        zero = np.zeros((self.n_record, len(self.space.drive_names)))
+        drive = correct_drive(zero, REACH_CHECK_LEVEL * self._desired, hinv, self.lines, taper=self.taper,
+                              rest=self._rest)
+        msgs = self._envelope_messages(self.space.legs(self._played(drive)))
+        if not msgs:
+            return None
+        return (f"the target is beyond the rig's reach: even {REACH_CHECK_LEVEL:.0%} of it needs a drive that "
+                f"leaves the envelope on the rig file's nominal model ({self.rig.name}, before identification): "
+                + "; ".join(msgs))
 
     # ------------------------------------------------------------------ model
     def _prior_on(self, f: FloatArray) -> ComplexArray:
         return self.space.prior(f)
+
+    @property
+    def floor(self) -> FloatArray | None:
+        """Measurement floor per target channel (noise RMS of one play over the target's RMS in
+        the band, :class:`NoiseFloor`), or None when no noise was measured."""
+        return None if self.noise is None else self.floor_of(self._target_names, self.target_kind)
+
+    def floor_of(self, names: Sequence[str], kind: str) -> FloatArray | None:
+        """The floor of channels ``names`` of ``kind`` (``"sensor"``, ``"dof"``: all of that kind, in
+        the rig's order), against the target converted to that kind."""
+        if self.noise is None:
+            return None
+        t = band_limit(self.space.convert(self._target_data, self.target_kind, kind), self.fs, self.options.band)
+        rms = np.sqrt(np.mean(t**2, axis=0))
+        return self.noise.of(names, kind) / np.maximum(rms, np.finfo(float).tiny)
+
+    @property
+    def tolerances(self) -> FloatArray:
+        """Per target channel: the tolerance the stop criterion applies (floor-aware)."""
+        return self.options.stop.tolerances(self.floor, len(self._target_names))
 
     def use_model(self, model: FRF | Identification) -> None:
         """Replicate with ``model`` (an identification, or an FRF in iteration coordinates; a
@@ -392,6 +467,8 @@ class Replication:
         interpolated linearly), then inverted with the channel weights.
         """
         frf = model.frf if isinstance(model, Identification) else model
+        if isinstance(model, Identification):
+            self.noise = model.noise
         if frf.input_names == self.rig.drive_names and frf.output_names == self.rig.response_names:
             frf = self.space.from_legs(frf)       # unchanged in the sensor space
         if frf.input_names != self.space.drive_names or frf.output_names != self.space.response_names:
@@ -641,18 +718,20 @@ class Replication:
         else:
             base, error = drive, self._last_error
         scale = self._gain_scale
+        last = ""
         for _ in range(6):
             new = correct_drive(base, error, self._hinv, self.lines,
                                 gain=self._gain * scale * self._line_scale[:, None],
                                 taper=self.taper, rest=self._rest)
             try:
                 self._check_envelope(self.space.legs(self._played(new)), "corrected drive")
-            except (ReplicationError, ShakerlabError):
+            except (ReplicationError, ShakerlabError) as exc:
+                last = str(exc)
                 scale *= 0.5
                 continue
             self._gain_scale = scale
             return new
-        raise ReplicationError("every correction of the drive leaves the rig's envelope "
+        raise ReplicationError(f"every correction of the drive leaves the rig's envelope ({last}) "
                                "(even at 1/64 of the gain)")
 
     def iterate(self) -> Iterator[IterationResult]:
@@ -687,7 +766,7 @@ class Replication:
             t2 = time.perf_counter()
             ind, best = self._absorb(drive, response)
             ind_time = time.perf_counter() - t2
-            status = stop_reason(self._history, self.options.stop, self._divergences)
+            status = stop_reason(self._history, self.options.stop, self._divergences, self.tolerances)
             if status is None and self.options.stop.max_iterations <= self._iteration:
                 status = "max_iterations"
             result = IterationResult(
@@ -702,7 +781,12 @@ class Replication:
                 return
             yield result
             t0 = time.perf_counter()
-            self._drive = self._next_drive(drive)
+            try:
+                self._drive = self._next_drive(drive)
+            except ReplicationError as exc:
+                # the best drive stands: no correction of it fits the rig's envelope
+                self._finished = f"envelope: {exc}"
+                return
             self._correction_time = time.perf_counter() - t0
 
     def run(self) -> list[IterationResult]:
@@ -715,6 +799,12 @@ class Replication:
         if self._best is None:
             raise ReplicationError("no iteration has been played yet")
         return self._leg_history(self.space.legs(self._played(self._best[2])))
+
+    @property
+    def finished(self) -> str | None:
+        """Why :meth:`iterate` stopped (the last result's status, or why no correction could be
+        played after it), None while it runs."""
+        return self._finished
 
     @property
     def best_iteration(self) -> int:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -15,11 +15,30 @@ from shakerlab.errors import ReplicationError
 from shakerlab.twr.indicators import DEFAULT_BAND, StopCriteria
 from shakerlab.twr.space import SPACES
 
+if TYPE_CHECKING:
+
+    pass
+
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 
 
 Gain = float | Sequence[float] | Callable[[FloatArray], ArrayLike]
+
+
+#: Share of the target :meth:`Replication.reachability` judges on the rig file's nominal
+#: model. The nominal model is not the rig (its servo lag is first order, it has no oil
+#: columns): on the simulated Leuven rig XVIII at 2x its level needs a drive 1 % over a
+#: leg's velocity limit on the nominal model at full level and one within it on the
+#: identified model, so a target is refused before identification only when even 80 % of
+#: it is out of reach.
+REACH_CHECK_LEVEL = 0.8
+
+
+#: Envelope usage (largest share of stroke, velocity or acceleration) the identification
+#: excitation may reach even when the target's own drive uses less: below this the
+#: excitation would be too small to rise above the sensors' noise at the band edges.
+MIN_IDENTIFICATION_USAGE = 0.2
 
 
 # --------------------------------------------------------------------------- options
@@ -53,8 +72,19 @@ class IdentificationOptions:
             columns resonate, so the first excitation reaches the operating level only
             roughly; the second, shaped through the identified FRF, does (on the
             simulated hexapod it halves the first iterations' errors for XVIII).
-        level: excitation level relative to the targets' (1: the rig responds at the
-            targets' RMS, the operating level).
+        level: excitation level relative to the target's operating level (1), as
+            ``level_rule`` measures it.
+        level_rule: what "the target's operating level" means. ``"velocity"`` (default):
+            the legs move as fast as the target's drive makes them move (the RMS leg
+            velocity over the six legs through the current model). The seal friction is
+            what makes a servo-hydraulic rig non-linear, and it acts on leg velocity: a
+            model identified with slower legs sees the friction as damping that the
+            target's drive, with its legs sliding, does not meet, and over-damps the
+            oil-column modes. ``"response"``: the rig's responses reach the targets' RMS
+            (geometric mean over the channels); for a target whose small DOFs are much
+            smaller than its dominant one, the independent excitation makes the small
+            DOFs respond far above their targets and this rule then drives the legs far
+            slower than the target does.
         floor: lowest amplitude used for shaping, relative to each channel's band mean
             (the target PSD is floored at ``floor**2`` times its band mean), so that no
             line is left to be identified from the rig's non-linear distortions alone.
@@ -78,6 +108,7 @@ class IdentificationOptions:
     floor: float = 0.2
     envelope_margin: float = 0.9
     phase_seed: int = 0
+    level_rule: str = "velocity"
 
     def __post_init__(self) -> None:
         _check(self.kind in ("multisine", "noise"), f"identification kind {self.kind!r} is not 'multisine' or 'noise'")
@@ -88,6 +119,8 @@ class IdentificationOptions:
         _check(self.estimator in ("H1", "Hv"), f"estimator {self.estimator!r} is not 'H1' or 'Hv'")
         _check(self.level > 0 and 0 <= self.floor < 1 and 0 < self.envelope_margin <= 1,
                "identification level > 0, 0 <= floor < 1, 0 < envelope_margin <= 1 required")
+        _check(self.level_rule in ("velocity", "response"),
+               f"identification level_rule {self.level_rule!r} is not 'velocity' or 'response'")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -4,6 +4,7 @@ measurement floor :class:`NoiseFloor`), one play of the iteration
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -14,6 +15,7 @@ from shakerlab.twr.frf import FRF
 from shakerlab.twr.indicators import Indicators
 
 if TYPE_CHECKING:
+
     from shakerlab.signals import TimeHistory
 
 FloatArray = NDArray[np.float64]
@@ -21,6 +23,41 @@ ComplexArray = NDArray[np.complex128]
 
 
 # --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class NoiseFloor:
+    """What one play of a drive does not repeat: the noise RMS of each channel in the band.
+
+    Measured in the identification: its multisine periods are the same drive played
+    again and again, so the scatter between the periods of one experiment is the noise
+    (sensors, and whatever of the rig does not repeat), without the non-linear
+    distortion, which repeats with the drive. A channel's *floor* is this RMS over the
+    target's RMS in the band: the true RMS error ratio that two plays of one drive
+    differ by, per play; no engine can get a channel closer to its target.
+
+    Attributes:
+        sensor: ``(n_sensors,)`` noise RMS of the rig's sensor channels (their units).
+        dof: ``(6,)`` noise RMS of the DOF accelerations (m/s^2, rad/s^2).
+        band: the band, Hz.
+    """
+
+    sensor: tuple[float, ...]
+    dof: tuple[float, ...]
+    band: tuple[float, float]
+
+    def of(self, names: Sequence[str], kind: str) -> FloatArray:
+        """Noise RMS of channels ``names`` of ``kind`` (``"sensor"`` or ``"dof"``), rig order known."""
+        values = self.sensor if kind == "sensor" else self.dof
+        return np.asarray(values, dtype=float)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"sensor_rms": list(self.sensor), "dof_rms": list(self.dof), "band_hz": list(self.band)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> NoiseFloor:
+        return cls(tuple(float(v) for v in data["sensor_rms"]), tuple(float(v) for v in data["dof_rms"]),
+                   (float(data["band_hz"][0]), float(data["band_hz"][1])))
+
+
 @dataclass(frozen=True)
 class Identification:
     """Outcome of :meth:`Replication.identify`.
@@ -37,6 +74,7 @@ class Identification:
         drives, responses: the played records of the last step (legs, sensors).
         play_time, compute_time: wall time, s.
         played_duration: total played time of all steps, s.
+        noise: the noise of one play, measured in the last step (None for noise excitation).
     """
 
     frf: FRF
@@ -48,9 +86,11 @@ class Identification:
     play_time: float
     compute_time: float
     played_duration: float
+    noise: NoiseFloor | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
+            "noise": self.noise.to_dict() if self.noise is not None else None,
             "steps": len(self.steps), "relative_change": list(self.relative_change),
             "level": list(self.level), "play_time_s": self.play_time,
             "compute_time_s": self.compute_time, "played_duration_s": self.played_duration,

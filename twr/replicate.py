@@ -1,9 +1,11 @@
 """One way through a replication -- identify, iterate to a stop, verify, judge -- and the one
 definition of "converged" that the workflow, the cab evaluation and the benchmark share.
 
-Converged (:func:`judge`): every DOF and every sensor channel of a play within the stop
-tolerance in true RMS error ratio (:class:`~shakerlab.twr.indicators.StopCriteria`),
-both computed from the play's response over the target's span in the replication band
+Converged (:func:`judge`): every DOF and every sensor channel of a play within its
+tolerance in true RMS error ratio -- the stop tolerance, or ``floor_factor`` times the
+channel's measurement floor where that is larger (no engine can bring a channel closer to
+its target than the noise of one play; :class:`~shakerlab.twr.indicators.StopCriteria`)
+-- both computed from the play's response over the target's span in the replication band
 (:func:`channel_and_dof_indicators`). The engine's own ``status`` (converged, stalled,
 diverged, max_iterations) says why it stopped iterating, on the channels it iterates in;
 whether the replication reached the target is the verdict on the verification play.
@@ -17,9 +19,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
+
+from shakerlab.kinematics import DOF_NAMES
 
 if TYPE_CHECKING:
     from shakerlab.progress import Progress
@@ -27,7 +32,10 @@ if TYPE_CHECKING:
     from shakerlab.twr.indicators import Indicators
     from shakerlab.twr.iteration import Identification, IterationResult, Replication, Verification
 
-__all__ = ["Replicated", "Verdict", "channel_and_dof_indicators", "judge", "replicate", "verification_drive"]
+FloatArray = NDArray[np.float64]
+
+__all__ = ["Replicated", "Verdict", "channel_and_dof_indicators", "floors", "floors_and_tolerances", "judge",
+           "replicate", "verification_drive"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +47,8 @@ class Verdict:
         reason: one sentence for the operator: the rule, or the worst channel and its limit.
         worst_name, worst_value, worst_limit: the DOF or channel furthest above (or
             closest to) its tolerance, its true RMS error ratio and that tolerance.
+        channel_tolerances, dof_tolerances: what each sensor channel and DOF was judged
+            against (:meth:`StopCriteria.tolerances <shakerlab.twr.indicators.StopCriteria.tolerances>`).
     """
 
     converged: bool
@@ -46,6 +56,8 @@ class Verdict:
     worst_name: str
     worst_value: float
     worst_limit: float
+    channel_tolerances: FloatArray
+    dof_tolerances: FloatArray
 
 
 def channel_and_dof_indicators(rep: Replication, response: TimeHistory) -> tuple[Indicators, Indicators]:
@@ -61,21 +73,47 @@ def channel_and_dof_indicators(rep: Replication, response: TimeHistory) -> tuple
     return c.channels, c.dofs
 
 
-def judge(channels: Indicators, dofs: Indicators, tolerance: float, *, status: str | None = None) -> Verdict:
-    """The one definition of converged: every DOF and every sensor channel within
-    ``tolerance`` (true RMS error ratio). ``status``: why the engine stopped, for the reason."""
+def floors(rep: Replication) -> tuple[FloatArray | None, FloatArray | None]:
+    """The measurement floor of the rig's sensor channels and of the DOFs (None if not measured)."""
+    return rep.floor_of(rep.rig.response_names, "sensor"), rep.floor_of(DOF_NAMES, "dof")
+
+
+def floors_and_tolerances(rep: Replication, channels: Indicators, dofs: Indicators) -> dict[str, Any]:
+    """``{"floor": {"channels": [...], "dofs": [...]}, "tolerance": {...}}`` for a run-file
+    record (no ``"floor"`` where the engine measured none)."""
+    fl_s, fl_d = floors(rep)
+    stop = rep.options.stop
+    out: dict[str, Any] = {"tolerance": {"channels": stop.tolerances(fl_s, len(channels.names)).tolist(),
+                                         "dofs": stop.tolerances(fl_d, len(dofs.names)).tolist()}}
+    if fl_s is not None and fl_d is not None:
+        out["floor"] = {"channels": np.asarray(fl_s).tolist(), "dofs": np.asarray(fl_d).tolist()}
+    return out
+
+
+def judge(rep: Replication, channels: Indicators, dofs: Indicators, *, status: str | None = None) -> Verdict:
+    """The one definition of converged: every DOF and every sensor channel of a play within
+    its tolerance in true RMS error ratio -- the stop tolerance, or ``floor_factor`` x the
+    channel's measurement floor where that is larger (:class:`~shakerlab.twr.indicators.StopCriteria`).
+    ``status``: why the engine stopped, for the reason."""
+    stop = rep.options.stop
+    tol = stop.tolerance
+    fl_s, fl_d = floors(rep)
+    tol_s, tol_d = stop.tolerances(fl_s, len(channels.names)), stop.tolerances(fl_d, len(dofs.names))
     values = np.concatenate([dofs.rms_ratio, channels.rms_ratio])
+    limits = np.concatenate([tol_d, tol_s])
     names = list(dofs.names) + list(channels.names)
-    limits = np.full(values.shape, float(tolerance))
     k = int(np.argmax(values / limits))
     converged = bool(np.all(values <= limits))
+    floored = [n for n, t in zip(names, limits, strict=True) if t > tol]
+    rule = (f"{tol:g}, or {stop.floor_factor:g} x the measurement floor where that is larger"
+            + (f" ({', '.join(floored)})" if floored else "")) if fl_d is not None else f"{tol:g}"
     if converged:
-        reason = f"converged: every channel and DOF within {tolerance:g} (true RMS error ratio)"
+        reason = f"converged: every channel and DOF within {rule} (true RMS error ratio)"
     else:
         reason = (f"not converged (engine stop: {status or 'no iterations'}): worst {names[k]} at "
-                  f"{values[k]:.4f} > {limits[k]:g} "
-                  "(true RMS error ratio; every DOF and every sensor channel must be within)")
-    return Verdict(converged, reason, names[k], float(values[k]), float(limits[k]))
+                  f"{values[k]:.4f} > {limits[k]:.4g} "
+                  f"(true RMS error ratio; every DOF and every sensor channel must be within {rule})")
+    return Verdict(converged, reason, names[k], float(values[k]), float(limits[k]), tol_s, tol_d)
 
 
 def verification_drive(rep: Replication) -> TimeHistory:
@@ -154,13 +192,12 @@ def _replicate(rep: Replication, identify: bool, progress: Progress,
     progress.stage("iteration")
     results: list[IterationResult] = []
     first = None
-    tol = rep.options.stop.tolerance
     for result in rep.iterate():
         results.append(result)
         if iterated is not None:
             iterated(result)
         progress.iteration(result)
-        if judge_each and first is None and judge(*channel_and_dof_indicators(rep, result.response), tol).converged:
+        if judge_each and first is None and judge(rep, *channel_and_dof_indicators(rep, result.response)).converged:
             first = result.iteration
     if not results:
         raise ReplicationError("the replication played no iteration")
@@ -168,7 +205,7 @@ def _replicate(rep: Replication, identify: bool, progress: Progress,
     progress.stage("verification")
     ver = rep.verify(verification_drive(rep))
     sens, dof = channel_and_dof_indicators(rep, ver.response)
-    verdict = judge(sens, dof, tol, status=results[-1].status)
+    verdict = judge(rep, sens, dof, status=results[-1].status or rep.finished or "stopped")
     timings = {"iterations": t2 - t1, "verification": time.perf_counter() - t2}
     if identify:
         timings = {"identification": t1 - t0, **timings, "total": time.perf_counter() - t0}

@@ -7,12 +7,17 @@ arrays; :class:`~shakerlab.twr.iteration.Replication` applies them."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.fft
 from numpy.typing import NDArray
 
 from shakerlab.errors import ReplicationError
+
+if TYPE_CHECKING:
+
+    pass
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
