@@ -81,7 +81,8 @@ def bench_drivers(*, quick: bool = False) -> dict[str, Any]:
     """Paced 800 Hz streams through virtual CAN (10 min; 20 s with ``quick``) and virtual serial."""
     from shakerlab.drivers import cia408 as c4
     from shakerlab.drivers import open_backend
-
+    from shakerlab.drivers.canbus import CanRig
+    from shakerlab.drivers.supervisor import SupervisedRig
     from shakerlab.rig import load
 
     rig = load()
@@ -96,6 +97,7 @@ def bench_drivers(*, quick: bool = False) -> dict[str, Any]:
         r.arm()
         s = _stream(r, rig, can_seconds)
         h = r.status().health
+        assert isinstance(r, SupervisedRig) and isinstance(r.inner, CanRig)  # open_backend's "can"
         bus = r.inner.bus_load()
         jit = h.get("jitter", {})
         stream = h.get("stream", {})
@@ -131,6 +133,7 @@ def bench_drivers(*, quick: bool = False) -> dict[str, Any]:
         r.arm()
         s = _stream(r, rig, can16_seconds)
         h = r.status().health
+        assert isinstance(r, SupervisedRig) and isinstance(r.inner, CanRig)
         bus = r.inner.bus_load()
         r.disarm()
     lost = int(h.get("daq", {}).get("lost_samples", 0)) + int(h.get("stream", {}).get("interpolated_samples", 0))

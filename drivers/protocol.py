@@ -48,14 +48,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from shakerlab.drivers.errors import (
-    DriveRejectedError,
-    EmergencyStopError,
-    RigFaultError,
-    RigInterfaceError,
-    RigStateError,
-    RigTimeoutError,
-)
+
+from shakerlab.drivers import errors as _errors
+from shakerlab.drivers.errors import RigInterfaceError
 
 FloatArray = NDArray[np.float64]
 
@@ -85,6 +80,9 @@ TOKEN_HEX_DIGITS = 32
 class ProtocolError(RigInterfaceError, ValueError):
     """A message does not follow the protocol (malformed, oversized, unknown op, bad argument)."""
 
+    #: the id of the request that failed to parse, when it could be read (else None)
+    request_id: int | str | None = None
+
 
 class ProtocolVersionError(ProtocolError):
     """The peer speaks another protocol version."""
@@ -106,8 +104,9 @@ class ServerConfigError(RigInterfaceError, ValueError):
 ERROR_TYPES: dict[str, type[RigInterfaceError]] = {
     cls.__name__: cls
     for cls in (
-        RigInterfaceError, RigStateError, DriveRejectedError, RigTimeoutError, RigFaultError,
-        EmergencyStopError, ProtocolError, ProtocolVersionError, LeaseError, AuthenticationError,
+        RigInterfaceError, _errors.RigStateError, _errors.DriveRejectedError, _errors.RigTimeoutError,
+        _errors.RigFaultError, _errors.EmergencyStopError, ProtocolError, ProtocolVersionError,
+        LeaseError, AuthenticationError,
         ServerConfigError,
     )
 }

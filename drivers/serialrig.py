@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.drivers.base import RigInterface
 from shakerlab.drivers.daq import NO_INDEX, Clock, DaqClient, Event, Status
 from shakerlab.drivers.errors import (
@@ -118,11 +119,10 @@ class SerialRig(RigInterface):
     def _open(self) -> None:
         try:
             if self.virtual:
-                from shakerlab.drivers.virtual import VirtualDaq, VirtualPhysics
+                from shakerlab.drivers.virtual_daq import start_virtual_daq
 
-                self.physics = VirtualPhysics(self.rig, payload=self.payload, seed=self.seed)
-                self.physics.reset()
-                self.virtual_daq = VirtualDaq(self.rig, self.physics, clock=self.clock, outputs=True).start()
+                self.physics, self.virtual_daq = start_virtual_daq(
+                    self.rig, payload=self.payload, seed=self.seed, clock=self.clock, outputs=True)
                 port = self.virtual_daq.port
             else:
                 port = self.daq_port
@@ -267,10 +267,7 @@ class SerialRig(RigInterface):
         finally:
             self._stop_writer()
             if self.daq is not None:
-                try:
-                    self.daq.halt()
-                except RigInterfaceError:
-                    pass
+                self.daq.halt_on_the_way_out()
             self._estop.clear()
 
     def _wait_ramp(self, events_before: int, when: str) -> None:

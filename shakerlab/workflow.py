@@ -13,7 +13,7 @@ response -> indicators -> run file and report.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -21,56 +21,120 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shakerlab.compare import indicator_rows
+from shakerlab.drivers.base import FloatArray, RigInterface, RigState, RigStatus
 from shakerlab.errors import ReplicationError
-from shakerlab.kinematics import DOF_NAMES
+from shakerlab.progress import Progress
 from shakerlab.runfile import RunFile, RunFileError
 
 if TYPE_CHECKING:
-    from shakerlab.drivers.base import RigInterface
     from shakerlab.rig import Rig
-    from shakerlab.signals import TimeHistory
-    from shakerlab.twr.indicators import Indicators
-    from shakerlab.twr.iteration import IterationResult, Replication, ReplicationOptions
+    from shakerlab.signals import Channel, TimeHistory
+    from shakerlab.twr.iteration import (
+        Identification,
+        IterationResult,
+        Replication,
+        ReplicationOptions,
+    )
 
 DEFAULT_OUT = Path("shakerlab-run")
 DEFAULT_CONDITION = "IX"
 
 
-class Progress:
-    """Progress sink: the default does nothing (tests, JSON-only runs)."""
+class _ProgressBackend(RigInterface):
+    """The session's backend with a progress report around every play.
 
-    def stage(self, text: str) -> None:
-        """A new step begins."""
-
-    def play(self, label: str, total: int) -> Callable[[int, int], None]:
-        """Start a play of ``total`` samples; returns the per-block callback."""
-        return lambda done, total: None
-
-    def end_play(self) -> None:
-        """The current play finished."""
-
-    def iteration(self, result: IterationResult) -> None:
-        """An iteration was played and saved."""
-
-
-class _ProgressBackend:
-    """Wraps a rig interface so that every play reports progress; everything else passes through."""
+    A rig interface in its own right (the engine takes one), it holds no state of its
+    own: every call goes to the backend, whose state it shows.
+    """
 
     def __init__(self, backend: RigInterface, progress: Progress) -> None:
-        self._backend = backend
+        super().__init__(backend.rig)
+        self.inner = backend
+        self.name = backend.name
         self._progress = progress
         self.plays = 0
 
     def __getattr__(self, name: str) -> Any:
-        return getattr(self._backend, name)
+        # backend-specific attributes (simulator, payload, ...) stay reachable
+        if name.startswith("_") or name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
 
-    def play(self, drive: TimeHistory, **kwargs: Any) -> TimeHistory:
+    @property
+    def state(self) -> RigState:
+        return self.inner.state
+
+    @property
+    def watchdog_timeout(self) -> float | None:
+        return self.inner.watchdog_timeout
+
+    def open(self) -> RigInterface:
+        self.inner.open()
+        return self
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def arm(self) -> None:
+        self.inner.arm()
+
+    def disarm(self) -> None:
+        self.inner.disarm()
+
+    def abort(self) -> None:
+        self.inner.abort()
+
+    def estop(self) -> None:
+        self.inner.estop()
+
+    def status(self) -> RigStatus:
+        return self.inner.status()
+
+    def response_channels(self) -> list[Channel]:
+        return self.inner.response_channels()
+
+    def validate_drive(self, drive: TimeHistory) -> FloatArray:
+        return self.inner.validate_drive(drive)
+
+    def check_envelope(self, setpoints: FloatArray, what: str = "drive") -> None:
+        self.inner.check_envelope(setpoints, what)
+
+    def stream(self, blocks: Iterable[FloatArray]) -> Iterator[FloatArray]:
+        return self.inner.stream(blocks)
+
+    def play(self, drive: TimeHistory, *, block_size: int | None = None,
+             progress: Callable[[int, int], None] | None = None) -> TimeHistory:
         self.plays += 1
         callback = self._progress.play(f"play {self.plays}", drive.n_samples)
+
+        def report(done: int, total: int) -> None:
+            callback(done, total)
+            if progress is not None:
+                progress(done, total)
+
         try:
-            return self._backend.play(drive, progress=callback, **kwargs)
+            return self.inner.play(drive, block_size=block_size, progress=report)
         finally:
             self._progress.end_play()
+
+    # the primitives are never reached: every public call above goes to the backend
+    def _open(self) -> None:
+        self.inner.open()
+
+    def _close(self) -> None:
+        self.inner.close()
+
+    def _arm(self) -> None:
+        self.inner.arm()
+
+    def _disarm(self) -> None:
+        self.inner.disarm()
+
+    def _exchange(self, setpoints: FloatArray) -> FloatArray:
+        raise NotImplementedError("a progress wrapper plays through its backend's play/stream")
+
+    def _stop(self, emergency: bool) -> None:
+        (self.inner.estop if emergency else self.inner.abort)()
 
 
 @dataclass
@@ -98,16 +162,17 @@ def default_target() -> TimeHistory:
     return io.read(bundled_target(DEFAULT_CONDITION))
 
 
-def make_options(*, tolerance: float = 0.05, max_iterations: int = 6, seed: int = 0,
+def make_options(*, tolerance: float = 0.05, max_iterations: int = 6, phase_seed: int = 0,
                  **overrides: Any) -> ReplicationOptions:
-    """Replication options from the CLI's knobs (tolerance, iterations, seed) plus overrides."""
+    """Replication options from the CLI's knobs (tolerance, iterations, the identification's
+    ``phase_seed``: the CLI's ``--seed``) plus overrides."""
     from dataclasses import replace
 
     from shakerlab.twr.iteration import ReplicationOptions
 
     base = ReplicationOptions()
     stop = replace(base.stop, tolerance=tolerance, max_iterations=max_iterations)
-    ident = replace(base.identification, seed=seed)
+    ident = replace(base.identification, phase_seed=phase_seed)
     try:
         return replace(base, stop=stop, identification=ident, **overrides)
     except TypeError as exc:
@@ -129,30 +194,14 @@ def options_from_dict(data: dict[str, Any]) -> ReplicationOptions:
         if key == "stop":
             value = StopCriteria(**value)
         elif key == "identification":
+            value = dict(value)
+            if "seed" in value:          # run files before the phase seed had its own name
+                value["phase_seed"] = value.pop("seed")
             value = IdentificationOptions(**value)
         elif isinstance(value, list):
             value = tuple(value)
         kw[key] = value
     return ReplicationOptions(**kw)
-
-
-# --------------------------------------------------------------------------- indicators
-def channel_and_dof_indicators(rep: Replication, response: TimeHistory) -> tuple[Indicators, Indicators]:
-    """Indicators of a played response per sensor channel and per DOF (the replication band):
-    :func:`shakerlab.compare.compare` of the target and the response's span."""
-    from shakerlab.compare import compare
-
-    opts = rep.options
-    c = compare(rep.target, rep.response_in_target_channels(response), rig=rep.rig, band=opts.band,
-                psd_bands=opts.psd_bands, fatigue=opts.fatigue, comfort=opts.comfort,
-                wohler_exponent=opts.wohler_exponent)
-    assert c.dofs is not None   # a replication target is in the rig's sensor or DOF channels
-    return c.channels, c.dofs
-
-
-def floors(rep: Replication) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """The measurement floor of the rig's sensor channels and of the DOFs (None if not measured)."""
-    return rep.floor_of(rep.rig.response_names, "sensor"), rep.floor_of(DOF_NAMES, "dof")
 
 
 # --------------------------------------------------------------------------- validation
@@ -191,18 +240,23 @@ def start_run(path: Path, session: Session, extra_settings: dict[str, Any]) -> R
     return RunFile.create(path, rig=session.rig, target=session.target, settings=settings)
 
 
-def identify(session: Session, run: RunFile, rep: Replication | None = None) -> Replication:
-    """Identify the rig and write the identification to the run file."""
-    rep = rep or session.replication()
-    session.progress.stage("identification")
+def record_identification(run: RunFile, ident: Identification) -> None:
+    """Write an identification to the run file: every experiment of its last step, one
+    after the other (the report's coherence needs them all), and its FRF."""
     from shakerlab.signals import concatenate
 
-    ident = rep.identify()
-    # every experiment of the last step, one after the other (the report's coherence needs them all)
     excitation = concatenate(list(ident.drives))
     response = concatenate(list(ident.responses))
     run.write_identification(excitation, response, ident.frf,
                              {**ident.to_dict(), "experiment_samples": [d.n_samples for d in ident.drives]})
+
+
+def identify(session: Session, run: RunFile, rep: Replication | None = None) -> Replication:
+    """``shakerlab identify``: identify the rig and write the identification to the run file."""
+    rep = rep or session.replication()
+    session.progress.stage("identification")
+    with rep:
+        record_identification(run, rep.identify())
     return rep
 
 
@@ -214,35 +268,33 @@ def load_identification(session: Session, run: RunFile) -> Replication:
     return rep
 
 
-def iterate(session: Session, run: RunFile, rep: Replication, *, resume: bool = False) -> Iterator[IterationResult]:
-    """Iterate, writing each completed iteration to the run file before the next is computed.
+def resume_from(run: RunFile, rep: Replication) -> None:
+    """Continue ``rep`` after the last complete iteration in the run file (its drive and
+    response are taken from the file, not played again)."""
+    done = run.iteration_indices()
+    if not done:
+        return
+    last = run.iteration(done[-1])
+    if last.status is not None:
+        raise ReplicationError(
+            f"{run.path}: iteration {last.index} already ended the run ({last.status}); nothing to resume"
+        )
+    drive = last.drive_space if last.drive_space is not None else last.drive
+    rep.resume(drive, iteration=last.index, response=last.response)
 
-    With ``resume`` the replication continues after the last complete iteration in the
-    run file (its drive and response are taken from the file, not played again).
-    """
-    if resume:
-        done = run.iteration_indices()
-        if done:
-            last = run.iteration(done[-1])
-            drive = last.drive_space if last.drive_space is not None else last.drive
-            rep.resume(drive, iteration=last.index, response=last.response)
-            if last.indicators.get("status") not in (None, "", "None"):
-                raise ReplicationError(
-                    f"{run.path}: iteration {last.index} already ended the run ({last.indicators['status']}); "
-                    "nothing to resume"
-                )
-    session.progress.stage("iteration")
-    fl_s, fl_d = floors(rep)
-    stop = rep.options.stop
-    tol_s, tol_d = stop.tolerances(fl_s, len(rep.rig.response_names)), stop.tolerances(fl_d, 6)
-    for result in rep.iterate():
+
+def iteration_recorder(run: RunFile, rep: Replication) -> Callable[[IterationResult], None]:
+    """What writes each completed iteration to the run file, before the next is computed."""
+    from shakerlab.twr.replicate import channel_and_dof_indicators, floors_and_tolerances
+
+    def record(result: IterationResult) -> None:
         sens, dof = channel_and_dof_indicators(rep, result.response)
-        record = {**result.to_dict(), "channels": indicator_rows(sens, fl_s, tol_s),
-                  "dofs": indicator_rows(dof, fl_d, tol_d)}
-        run.append_iteration(result.iteration, result.drive, result.response, record,
-                             drive_space=result.drive_space)
-        session.progress.iteration(result)
-        yield result
+        summary = {k: v for k, v in result.to_dict().items() if k != "indicators"}
+        summary.update(floors_and_tolerances(rep, sens, dof))
+        run.append_iteration(result.iteration, result.drive, result.response, channels=sens, dofs=dof,
+                             summary=summary, drive_space=result.drive_space)
+
+    return record
 
 
 @dataclass
@@ -279,60 +331,45 @@ def history_rows(run: RunFile) -> list[dict[str, Any]]:
     relative to its tolerance too, and the gain the engine used (the shape of convergence)."""
     rows = []
     for k in run.iteration_indices():
-        rec = run.iteration_indicators(k)
-        group = rec.get("dofs") or rec.get("channels") or []
-        if not group:
+        channels, dofs, summary = run.iteration_indicators(k)
+        kind = "dofs" if len(dofs.names) else "channels"
+        ind = dofs if kind == "dofs" else channels
+        if not len(ind.names):
             continue
-        worst = max(group, key=lambda r: r["rms_error_ratio"])
-        rows.append({"iteration": int(k), "worst_rms_error_ratio": float(worst["rms_error_ratio"]),
-                     "worst_name": str(worst["name"]), "gain": float(rec.get("gain_scale", 1.0)),
-                     "worst_over_tolerance": float(max(r["rms_error_ratio"] / r.get("tolerance", 1.0)
-                                                       for r in group)) if "tolerance" in group[0] else None})
+        j = int(np.argmax(ind.rms_ratio))
+        tol = summary.get("tolerance", {}).get(kind)
+        rows.append({"iteration": int(k), "worst_rms_error_ratio": float(ind.rms_ratio[j]),
+                     "worst_name": str(ind.names[j]), "gain": float(summary.get("gain_scale", 1.0)),
+                     "worst_over_tolerance": float(np.max(ind.rms_ratio / np.asarray(tol)))
+                     if tol is not None else None})
     return rows
 
 
-def verify(session: Session, run: RunFile, rep: Replication, last: IterationResult | None) -> Outcome:
-    """Play the best drive once more, judge it against the tolerance, write it to the run file.
+def _run(session: Session, run: RunFile, rep: Replication, *, identify: bool) -> Outcome:
+    """The one loop (:func:`shakerlab.twr.replicate.replicate`) with every step in the run file.
 
     The drive verified is the one the drive file will hold (:func:`drive_file`): rounded
     to float32, the sample type of a FLOATING_POINT RPC III file, so that playing the
-    drive file later with the same seed gives this response exactly. The record also
-    keeps the target's span in the drive (``"span": [first sample, samples]``) and the
-    band, which the drive file's header carries.
+    drive file later with the same seed gives this response exactly. The verification
+    record also keeps the target's span in the drive and the band, which the drive
+    file's header carries.
     """
-    session.progress.stage("verification")
-    best = rep.best_drive
-    drive = best.with_data(np.asarray(best.data, dtype=np.float32).astype(np.float64))
-    response = rep.backend.play(drive)
-    sens, dof = channel_and_dof_indicators(rep, response)
-    stop = rep.options.stop
-    tol = stop.tolerance
+    from shakerlab.twr.replicate import floors
+    from shakerlab.twr.replicate import replicate as loop
+
+    done = loop(rep, identify=identify, progress=session.progress,
+                identified=lambda ident: record_identification(run, ident),
+                iterated=iteration_recorder(run, rep))
+    ver, verdict = done.verification, done.verdict
+    run.write_verification(ver.drive, ver.response, channels=done.channels, dofs=done.dofs,
+                           converged=verdict.converged, reason=verdict.reason,
+                           span=(rep.span.start, rep.span.stop - rep.span.start), band=rep.options.band,
+                           best_iteration=ver.best_iteration)
     fl_s, fl_d = floors(rep)
-    tol_s, tol_d = stop.tolerances(fl_s, len(sens.names)), stop.tolerances(fl_d, len(dof.names))
-    converged = bool(np.all(dof.rms_ratio <= tol_d) and np.all(sens.rms_ratio <= tol_s))
-    floored = [n for n, t in zip(list(dof.names) + list(sens.names), list(tol_d) + list(tol_s), strict=True)
-               if t > tol]
-    rule = (f"{tol:g}, or {stop.floor_factor:g} x the measurement floor where that is larger"
-            + (f" ({', '.join(floored)})" if floored else "")) if fl_d is not None else f"{tol:g}"
-    if converged:
-        reason = f"converged: every channel and DOF within {rule} (true RMS error ratio)"
-    else:
-        status = (last.status or rep.finished or "stopped") if last is not None else "no iterations"
-        pairs = list(zip(list(dof.rms_ratio / tol_d) + list(sens.rms_ratio / tol_s),
-                         list(dof.rms_ratio) + list(sens.rms_ratio), list(tol_d) + list(tol_s),
-                         list(dof.names) + list(sens.names), strict=True))
-        _, value, limit, name = max(pairs)
-        reason = (f"not converged (engine stop: {status}): worst {name} at {value:.4f} > {limit:.4g} "
-                  f"(true RMS error ratio; every DOF and every sensor channel must be within {rule})")
-    record = {"best_iteration": rep.best_iteration, "channels": indicator_rows(sens, fl_s, tol_s),
-              "dofs": indicator_rows(dof, fl_d, tol_d),
-              "indicators": (sens if rep.target_kind == "sensor" else dof).to_dict(),
-              "span": [rep.span.start, rep.span.stop - rep.span.start], "band_hz": list(rep.options.band)}
-    run.write_verification(drive, response, record, converged=converged, reason=reason)
-    iterations = last.iteration if last is not None else 0
-    return Outcome(converged, reason, iterations, rep.best_iteration, indicator_rows(sens, fl_s, tol_s),
-                   indicator_rows(dof, fl_d, tol_d), rep.options.band, tol, run.path,
-                   history=history_rows(run))
+    return Outcome(verdict.converged, verdict.reason, done.last.iteration, ver.best_iteration,
+                   indicator_rows(done.channels, fl_s, verdict.channel_tolerances),
+                   indicator_rows(done.dofs, fl_d, verdict.dof_tolerances), rep.options.band,
+                   rep.options.stop.tolerance, run.path, timings=done.timings, history=history_rows(run))
 
 
 def replicate(session: Session, run_path: Path, *, settings: dict[str, Any] | None = None,
@@ -345,15 +382,8 @@ def replicate(session: Session, run_path: Path, *, settings: dict[str, Any] | No
     t0 = time.perf_counter()
     rep = rep or validate(session)
     run = start_run(run_path, session, settings or {})
-    rep = identify(session, run, rep)
-    t1 = time.perf_counter()
-    last = None
-    for result in iterate(session, run, rep):
-        last = result
-    t2 = time.perf_counter()
-    outcome = verify(session, run, rep, last)
-    outcome.timings = {"identification": t1 - t0, "iterations": t2 - t1, "verification": time.perf_counter() - t2,
-                       "total": time.perf_counter() - t0}
+    outcome = _run(session, run, rep, identify=True)
+    outcome.timings["total"] = time.perf_counter() - t0      # with the validation
     return outcome
 
 
@@ -362,17 +392,9 @@ def continue_run(session: Session, run: RunFile, *, resume: bool) -> Outcome:
     if not run.has_identification():
         raise RunFileError(f"{run.path}: holds no identification (run `shakerlab identify` first)")
     rep = load_identification(session, run)
-    t1 = time.perf_counter()
-    last = None
-    for result in iterate(session, run, rep, resume=resume):
-        last = result
-    t2 = time.perf_counter()
-    if last is None and resume:
-        done = run.iteration_indices()
-        raise ReplicationError(f"{run.path}: nothing left to iterate after iteration {done[-1] if done else 0}")
-    outcome = verify(session, run, rep, last)
-    outcome.timings = {"iterations": t2 - t1, "verification": time.perf_counter() - t2}
-    return outcome
+    if resume:
+        resume_from(run, rep)
+    return _run(session, run, rep, identify=False)
 
 
 # --------------------------------------------------------------------------- drive files
@@ -390,11 +412,8 @@ def drive_file(run: RunFile) -> TimeHistory:
     if ver is None:
         raise RunFileError(f"{run.path}: holds no verification play, so no verified drive")
     settings = run.settings()
-    span = ver.indicators.get("span")
-    band = ver.indicators.get("band_hz")
     header = drive_header(run.load_rig(), target=str(settings.get("target", "")) or None,
-                          span=(int(span[0]), int(span[1])) if span else None,
-                          band=(float(band[0]), float(band[1])) if band else None)
+                          span=ver.span, band=ver.band)
     return ver.drive.with_metadata(header)
 
 

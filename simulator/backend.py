@@ -14,11 +14,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.drivers.base import RigInterface
+from shakerlab.errors import SignalError
 from shakerlab.simulator.core import Simulator
 from shakerlab.simulator.model import S_PS
-
-from shakerlab.errors import SignalError
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig

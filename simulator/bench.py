@@ -1,6 +1,6 @@
 """Simulator benchmark for ``shakerlab bench``: real-time factor of the nominal rig.
 
-The goal (issue 4): 81.92 s of the nominal rig (800 Hz I/O, 4 kHz controllers, RK4 at
+The goal: 81.92 s of the nominal rig (800 Hz I/O, 4 kHz controllers, RK4 at
 4 kHz) in <= 1 s on one core, i.e. a real-time factor >= 80. The drive is a broadband
 random heave-pitch-roll motion at the thesis' level. Timing is the best of several runs
 (the machine is shared), both wall-clock and process CPU time; numba compilation is
@@ -36,9 +36,8 @@ def _drive(rig: Rig, seconds: float, seed: int = 0) -> np.ndarray:
 
 def bench_simulator(quick: bool = False) -> dict[str, Any]:
     """Real-time factor etc. of the simulator on the nominal rig (see module docstring)."""
-    from shakerlab.simulator import Simulator
-
     from shakerlab import rig as rigmod
+    from shakerlab.simulator import Simulator
 
     rig = rigmod.load()
     seconds = 20.48 if quick else 81.92

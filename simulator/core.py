@@ -19,13 +19,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from shakerlab.errors import SignalError
 from shakerlab.simulator import integrate as ig
 from shakerlab.simulator import model as md
 from shakerlab.simulator.equilibrium import controller_command, static_state
 from shakerlab.simulator.params import Arrays, build
 from shakerlab.simulator.payloads import SuspendedPayload, build_payload
-
-from shakerlab.errors import SignalError
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
@@ -267,13 +267,16 @@ def simulate(rig: Rig, drive: TimeHistory, *, payload: str | None = None, seed: 
     Raises:
         DriveRejectedError: the drive does not fit the rig.
     """
-    from shakerlab.simulator.backend import SimulatorBackend
-
+    from shakerlab.drivecheck import playable_setpoints
+    from shakerlab.drivers.errors import DriveRejectedError
+    from shakerlab.errors import ShakerlabError
     from shakerlab.signals import TimeHistory
 
-    backend = SimulatorBackend(rig, payload=payload, seed=seed)
-    setpoints = backend.validate_drive(drive)
-    sim = backend.simulator
+    try:
+        setpoints = playable_setpoints(rig, drive)
+    except ShakerlabError as exc:
+        raise DriveRejectedError(str(exc)) from None
+    sim = Simulator(rig, payload=payload, seed=seed)
     out = sim.step(setpoints)
     chans = sim.output_channels(auxiliary=auxiliary)
     md_ = dict(drive.metadata)

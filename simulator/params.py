@@ -15,12 +15,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+
 from shakerlab.simulator import integrate as ig
 from shakerlab.simulator import model as md
 from shakerlab.simulator.payloads import SuspendedPayload
 from shakerlab.simulator.sensors import SensorChain, sensor_chain
-
-from shakerlab.units import G0
+from shakerlab.units import STANDARD_GRAVITY
 
 FloatArray = NDArray[np.float64]
 
@@ -129,7 +129,7 @@ def build(rig: Rig, payload: SuspendedPayload | None, *, substeps: int = 1) -> A
     P[md.P_MASS] = m
     P[md.P_COG:md.P_COG + 3] = cog
     P[md.P_IB:md.P_IB + 9] = inertia.ravel()
-    P[md.P_GRAV] = G0
+    P[md.P_GRAV] = STANDARD_GRAVITY
     P[md.P_MP] = cyl.moving_mass
     P[md.P_LMID] = rig.mid_stroke_length
     P[md.P_HALF] = cyl.stroke / 2.0
@@ -170,9 +170,9 @@ def build(rig: Rig, payload: SuspendedPayload | None, *, substeps: int = 1) -> A
     P[md.P_H] = rig.home_height
 
     mounts = np.zeros((0, md.N_MCOLS))
-    cab_minv = np.zeros((6, 6))
+    cab_minv: FloatArray = np.zeros((6, 6))
     cpos = np.zeros((0, 3))
-    cdir = np.zeros((0, 3))
+    cdir: FloatArray = np.zeros((0, 3))
     n_state = md.N_BASE
     if payload is not None:
         nm = len(payload.mounts)
@@ -198,7 +198,7 @@ def build(rig: Rig, payload: SuspendedPayload | None, *, substeps: int = 1) -> A
             row[md.M_ZONE] = mt.end_zone
         P[md.P_NM] = nm
         P[md.P_CABM] = payload.mass
-        cab_minv = np.linalg.inv(payload.mass_matrix())
+        cab_minv = np.asarray(np.linalg.inv(payload.mass_matrix()), dtype=np.float64)
         cpos = np.array([s.position for s in payload.sensors], dtype=float).reshape(-1, 3)
         cdir = np.array([s.direction for s in payload.sensors], dtype=float).reshape(-1, 3)
         cdir /= np.linalg.norm(cdir, axis=1, keepdims=True)

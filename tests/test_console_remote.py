@@ -11,10 +11,10 @@ import json
 import time
 
 import numpy as np
-from shakerlab.drivers.remote import RigClient
 from test_console_browser import HOLD_MM, _hold_drive
 
 from shakerlab.console.browser import ConsoleThread
+from shakerlab.drivers.remote import RigClient
 
 
 def _next(ws, predicate, timeout: float = 20.0) -> dict:
@@ -37,11 +37,11 @@ def _console(folder, *options: str) -> ConsoleThread:
 
 
 def test_console_on_a_rig_server_shows_its_legs_and_estops_it(tmp_path):
-    from shakerlab.drivers import open_backend
-    from shakerlab.drivers.server import RigServer, supervised
     from websockets.sync.client import connect
 
     from shakerlab import rig as rigmod
+    from shakerlab.drivers import open_backend
+    from shakerlab.drivers.server import RigServer, supervised
 
     (tmp_path / "runs" / "drives").mkdir(parents=True)
     _hold_drive(tmp_path / "runs" / "drives" / "hold.h5")

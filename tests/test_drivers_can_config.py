@@ -12,12 +12,12 @@ from pathlib import Path
 
 import can
 import pytest
-from shakerlab.drivers import RigInterfaceError
-from shakerlab.drivers import cia408 as c4
-from shakerlab.drivers.canbus import CanRig
 
 from shakerlab import rig as rigmod
 from shakerlab.cli import main
+from shakerlab.drivers import RigInterfaceError
+from shakerlab.drivers import cia408 as c4
+from shakerlab.drivers.canbus import CanRig
 
 
 class _NoHardware:

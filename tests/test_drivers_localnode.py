@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shakerlab.drivers import EmergencyStopError, RigFaultError, RigInterfaceError, open_backend
 from support.cia408_localnode import DEFAULT_EDS, LocalNodeValves
 
 from shakerlab import rig as rigmod
+from shakerlab.drivers import EmergencyStopError, RigFaultError, RigInterfaceError, open_backend
 from shakerlab.signals import Channel, TimeHistory
 
 LOCALNODE = {"virtual": True, "valve_network": LocalNodeValves, "heartbeat_timeout": 30.0}

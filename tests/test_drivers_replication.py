@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 import pytest
-from shakerlab.drivers import open_backend
 
+from shakerlab.drivers import open_backend
 from shakerlab.signals import Channel, TimeHistory
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from shakerlab.twr import robustness as rb
 
 from shakerlab.rig import bundled_rig_path
 from shakerlab.rig import load as load_rig
+from shakerlab.twr import robustness as rb
 
 
 def test_variant_rig_file_holds_the_drawn_values(tmp_path) -> None:  # type: ignore[no-untyped-def]

@@ -51,13 +51,13 @@ def bench_replication(
     options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Replicate one synthesised condition on the simulator (rigid 500 kg payload)."""
-    from shakerlab.simulator import SimulatorBackend
-    from shakerlab.twr.indicators import StopCriteria
-    from shakerlab.twr.iteration import Replication
-
     from shakerlab import rig as rigfile
     from shakerlab import synth
     from shakerlab.errors import ShakerlabError
+    from shakerlab.simulator import SimulatorBackend
+    from shakerlab.twr.indicators import StopCriteria
+    from shakerlab.twr.iteration import Replication
+    from shakerlab.twr.replicate import replicate
 
     t_start = time.perf_counter()
     rig = rigfile.load()
@@ -72,28 +72,23 @@ def bench_replication(
                                                  patience=max_iterations))
             rep = Replication(rig, backend, target, **opts)
             out["options"] = rep.options.to_dict()
-            ident = rep.identify()
-            out["identification"] = ident.to_dict()
-            iterations = []
-            reached = None
-            for res in rep.iterate():
-                ind = res.indicators
-                iterations.append({
-                    "iteration": res.iteration,
-                    "rms_ratio": _per(ind.names, ind.rms_ratio),
-                    "energy_ratio": _per(ind.names, ind.energy_ratio),
-                    "worst_rms_ratio": ind.worst_rms_ratio,
-                    "correction_time_s": res.correction_time,
-                    "play_time_s": res.play_time,
-                    "indicator_time_s": res.indicator_time,
-                    "gain_scale": res.gain_scale,
-                    "status": res.status,
-                })
-                if reached is None and ind.within(tolerance):
-                    reached = res.iteration
-            out["iterations"] = iterations
+            done = replicate(rep, judge_each=True)
+            assert done.identification is not None
+            out["identification"] = done.identification.to_dict()
+            out["iterations"] = [{
+                "iteration": res.iteration,
+                "rms_ratio": _per(res.indicators.names, res.indicators.rms_ratio),
+                "energy_ratio": _per(res.indicators.names, res.indicators.energy_ratio),
+                "worst_rms_ratio": res.indicators.worst_rms_ratio,
+                "correction_time_s": res.correction_time,
+                "play_time_s": res.play_time,
+                "indicator_time_s": res.indicator_time,
+                "gain_scale": res.gain_scale,
+                "status": res.status,
+            } for res in done.iterations]
+            reached = done.first_converged
             out["iterations_to_tolerance"] = reached
-            ver = rep.verify()
+            ver = done.verification
             vi = ver.indicators
             out["verification"] = {
                 "best_iteration": ver.best_iteration,
@@ -102,6 +97,8 @@ def bench_replication(
                 "response_energy_ratio (eq. 7.4)": _per(vi.names, vi.response_energy_ratio),
                 "damage_ratio": _per(vi.names, vi.damage_ratio) if vi.damage_ratio is not None else None,
                 "table": vi.table(f"condition {condition}, verification of iteration {ver.best_iteration}"),
+                "converged": done.verdict.converged,
+                "reason": done.verdict.reason,
             }
             out["met"] = bool(reached is not None and reached <= max_iterations)
     except ShakerlabError as exc:
@@ -114,13 +111,12 @@ def bench_replication(
 
 def bench_compute(repeats: int = 5) -> dict[str, Any]:
     """Time one drive correction (6 x 65 536 samples) and one H1 estimate (6 + 6 x 2^17)."""
+    from shakerlab import rig as rigfile
+    from shakerlab.signals import Channel, TimeHistory
     from shakerlab.simulator.linear import LinearPlant
     from shakerlab.twr.estimate import h1
     from shakerlab.twr.excitation import band_limited_noise
     from shakerlab.twr.iteration import Replication, correct_drive
-
-    from shakerlab import rig as rigfile
-    from shakerlab.signals import Channel, TimeHistory
 
     rig = rigfile.load()
     fs = rig.sample_rate
@@ -132,6 +128,7 @@ def bench_compute(repeats: int = 5) -> dict[str, Any]:
     drive = np.zeros((rep.n_record, 6))
     error = rep._desired          # a full-size error record
     times = []
+    assert rep._hinv is not None          # use_model computed the inverse
     for _ in range(repeats):
         t0 = time.perf_counter()
         correct_drive(drive, error, rep._hinv, rep.lines, gain=rep._gain, taper=rep.taper,
@@ -190,6 +187,7 @@ def bench_twr(quick: bool = False, conditions: Sequence[str] = ("IX", "XIV", "XV
         per_it = [it["correction_time_s"] + it["play_time_s"] + it["indicator_time_s"] for it in run["iterations"]]
         rows[f"{c}: time per iteration (play + compute)"] = {"value": float(np.mean(per_it)), "unit": "s"}
     rows["_details"] = {"compute": compute, "replication": runs,
-                        "criterion": "true RMS ratio sqrt(sum e^2/sum t^2) <= 0.05 in every DOF within 6 "
-                                     "iterations after identification, band-limited to 0.3-40 Hz"}
+                        "criterion": "true RMS ratio sqrt(sum e^2/sum t^2) <= 0.05 in every DOF and every "
+                                     "sensor channel (shakerlab.twr.replicate.judge) within 6 iterations "
+                                     "after identification, band-limited to 0.3-40 Hz"}
     return rows

@@ -47,10 +47,10 @@ def probe_command(args: argparse.Namespace) -> int:
 
     from shakerlab import rig as rigmod
     from shakerlab.cli._common import bus_config, write_json
-    from shakerlab.drivers import backend_class
+    from shakerlab.drivers.canbus import CanRig
 
     rig = rigmod.load(args.rig)
-    backend = backend_class("can")(rig, virtual=args.virtual, **bus_config(args))
+    backend = CanRig(rig, virtual=args.virtual, **bus_config(args))
     nodes = backend.probe()
     bad = [n for n in nodes if not n.get("responds") or n.get("problem")]
     report = {"bus": backend.bus_settings, "valve_profile": backend.profile.name,

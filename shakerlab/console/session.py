@@ -41,7 +41,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -312,9 +312,10 @@ class ConsoleSession:
                 backend = open_backend(self.backend_name, self.rig, supervised=True, **self.config)
                 backend.open()
                 self.backend = backend
-                inner = backend
-                while isinstance(getattr(inner, "inner", None), RigInterface):
-                    inner = inner.inner
+                inner: RigInterface = backend
+                nxt = getattr(inner, "inner", None)
+                while isinstance(nxt, RigInterface):      # the supervisor's backend, and so on
+                    inner, nxt = nxt, getattr(nxt, "inner", None)
                 inner.add_observer(self._on_block)
                 paced = self.realtime or backend.watchdog_timeout is not None
                 # a paced rig (the wall clock, or hardware) streams short blocks, so that a
@@ -333,15 +334,15 @@ class ConsoleSession:
                     continue
                 self._run_command(cmd)
         finally:
-            backend = self.backend
-            if backend is not None:
+            opened = self.backend
+            if opened is not None:
                 with self._rig_lock:
                     try:
-                        if backend.state in (RigState.ARMED, RigState.PLAYING):
-                            backend.abort()
+                        if opened.state in (RigState.ARMED, RigState.PLAYING):
+                            opened.abort()
                     except Exception as exc:  # noqa: BLE001 - closing must go on
                         log.error("abort at shutdown failed: %s", exc)
-                    backend.close()
+                    opened.close()
                     self._refresh()
 
     def _warm_up(self) -> None:
@@ -382,14 +383,14 @@ class ConsoleSession:
             TelemetrySubscriber,
         )
 
-        curve = {k: self.config.get(k) for k in ("curve_server_key", "curve_secret")}
+        curve: dict[str, Any] = {k: self.config.get(k) for k in ("curve_server_key", "curve_secret")}
         endpoint = self.config.get("connect") or DEFAULT_CONNECT
         probe = RemoteBackend(self.rig, connect=endpoint, read_only=True, **curve)
         probe.open()            # refuses a server whose rig is not this rig
         self.server_info = dict(probe.server_info)
         probe.close()
         self._client = RigClient(endpoint, timeout=5.0, **curve)
-        self._remote_kw = {"connect": endpoint, **curve}
+        self._remote_kw: dict[str, Any] = {"connect": endpoint, **curve}
         sub = TelemetrySubscriber(self._client.telemetry_endpoint(self.server_info), **curve)
         t = threading.Thread(target=self._telemetry_main, args=(sub,), name="shakerlab-console-telemetry",
                              daemon=True)
@@ -794,7 +795,7 @@ class ConsoleSession:
         job.ident_expected = _identification_plays(options)
         progress = ConsoleProgress(self, job)
         with self._job_rig() as rig_io:
-            session = Session(rig=self.rig, backend=rig_io, target=target, options=options, progress=progress)
+            session = Session(rig=self.rig, backend=cast("RigInterface", rig_io), target=target, options=options, progress=progress)
             rep = validate(session)           # a refused target leaves no folder behind
             progress.rep = rep
             folder = self.runs.new_job_folder("replicate", Path(label).stem.replace("bundled:", ""))
@@ -814,7 +815,7 @@ class ConsoleSession:
         job.ident_expected = _identification_plays(options)
         progress = ConsoleProgress(self, job)
         with self._job_rig() as rig_io:
-            session = Session(rig=self.rig, backend=rig_io, target=target, options=options, progress=progress)
+            session = Session(rig=self.rig, backend=cast("RigInterface", rig_io), target=target, options=options, progress=progress)
             rep = validate(session)
             progress.rep = rep
             folder = self.runs.new_job_folder("identify", Path(label).stem.replace("bundled:", ""))
@@ -840,7 +841,7 @@ class ConsoleSession:
         job.folder = self.runs.name_of(folder)
         progress = ConsoleProgress(self, job)
         with self._job_rig() as rig_io:
-            session = Session(rig=self.rig, backend=rig_io, target=run.target(), options=options, progress=progress)
+            session = Session(rig=self.rig, backend=cast("RigInterface", rig_io), target=run.target(), options=options, progress=progress)
             progress.rep = session.replication()
             outcome = continue_run(session, run, resume=bool(run.iteration_indices()))
         write_drive(run, folder / "drive.drv")

@@ -26,7 +26,7 @@ its end zones; on hardware it is the measured cab.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -37,12 +37,14 @@ from shakerlab.errors import EvaluationError, ReplicationError, SignalError
 from shakerlab.evaluation.linear_cab import DOF_NAMES, DOF_UNITS, LinearCab
 from shakerlab.evaluation.results import ComfortComparison, compare_comfort
 from shakerlab.evaluation.transmissibility import Peak, Transmissibility, transmissibility
+from shakerlab.progress import Progress
 from shakerlab.signals import Channel, TimeHistory
 
 if TYPE_CHECKING:
     from shakerlab.drivers.base import RigInterface
     from shakerlab.rig import Rig
     from shakerlab.simulator.payloads import SuspendedPayload
+    from shakerlab.twr.iteration import IterationResult
 
 __all__ = [
     "PayloadEvaluation",
@@ -61,7 +63,6 @@ FloatArray = NDArray[np.float64]
 #: Hz, where the vertical transmissibility peak is looked for (air springs near 2 Hz,
 #: rubber mounts near 15 Hz; below the platform's first mode)
 PEAK_BAND: tuple[float, float] = (0.5, 30.0)
-Progress = Callable[[str], None]
 
 
 # --------------------------------------------------------------------------- records
@@ -339,33 +340,43 @@ def evaluate_response(
     )
 
 
+class _Labelled(Progress):
+    """The evaluation's progress for one target: stages prefixed with the payload and the
+    target's label, each iteration's worst error as a stage line."""
+
+    def __init__(self, progress: Progress, prefix: str) -> None:
+        self.inner = progress
+        self.prefix = prefix
+
+    def stage(self, text: str) -> None:
+        self.inner.stage(f"{self.prefix}{text}")
+
+    def iteration(self, result: IterationResult) -> None:
+        self.inner.stage(f"{self.prefix}iteration {result.iteration}: worst true RMS error ratio "
+                         f"{result.indicators.worst_rms_ratio:.4f}")
+
+
 def _replicate(
-    rig: Rig, backend: RigInterface, target: TimeHistory, options: dict[str, Any], progress: Progress
+    rig: Rig, backend: RigInterface, target: TimeHistory, options: dict[str, Any], progress: Progress,
+    prefix: str = "",
 ) -> tuple[TimeHistory, slice, dict[str, Any]]:
-    """TWR of ``target`` on ``backend``; the verification play, its span, a summary."""
+    """TWR of ``target`` on ``backend`` (:func:`shakerlab.twr.replicate.replicate`); the
+    verification play, its span, a summary."""
     from shakerlab.twr.iteration import Replication
+    from shakerlab.twr.replicate import replicate
 
     rep = Replication(rig, backend, target, **options)
-    progress("identify")
-    rep.identify()
-    last = None
-    for result in rep.iterate():
-        last = result
-        progress(f"iteration {result.iteration}: worst true RMS error ratio "
-                 f"{result.indicators.worst_rms_ratio:.4f}")
-    if last is None:
-        raise ReplicationError("the replication played no iteration")
-    ver = rep.verify()
-    ind = ver.indicators
+    done = replicate(rep, progress=_Labelled(progress, prefix))
+    ind = done.verification.indicators
     summary = {
-        "iterations": last.iteration,
-        "best_iteration": ver.best_iteration,
-        "status": last.status,
-        "converged": bool(ind.within(rep.options.stop.tolerance)),
+        "iterations": done.last.iteration,
+        "best_iteration": done.verification.best_iteration,
+        "status": done.last.status,
+        "converged": done.verdict.converged,
         "band_hz": list(ind.band),
         "rms_error_ratio": {n: float(v) for n, v in zip(ind.names, ind.rms_ratio, strict=True)},
     }
-    return ver.response, rep.span, summary
+    return done.verification.response, rep.span, summary
 
 
 def evaluate_payload(
@@ -403,12 +414,12 @@ def evaluate_payload(
             dynamics; input and output are still both recorded).
         transmissibility_run: also measure the vertical transmissibility with a random
             vertical excitation.
-        progress: called with a short message at each step.
+        progress: told a short message at each step (:meth:`Progress.stage`).
     """
     from shakerlab.drivers import open_backend
     from shakerlab.simulator.payloads import build_payload
 
-    say = progress or (lambda _msg: None)
+    say = (progress or Progress()).stage
     if mode not in ("twr", "open-loop"):
         raise EvaluationError(f"evaluation mode {mode!r} is not 'twr' or 'open-loop'")
     payload = build_payload(rig, payload_name)
@@ -437,10 +448,8 @@ def evaluate_payload(
             say(f"{payload_name}: {'replicating' if mode == 'twr' else 'playing'} {label}")
             try:
                 if mode == "twr":
-                    def step(msg: str, lb: str = label) -> None:
-                        say(f"{payload_name} {lb}: {msg}")
-
-                    record, span, summary = _replicate(rig, rig_if, target, dict(twr or {}), step)
+                    record, span, summary = _replicate(rig, rig_if, target, dict(twr or {}),
+                                                       progress or Progress(), f"{payload_name} {label}: ")
                 else:
                     dofs = target if set(DOF_NAMES) <= set(target.names) else platform_dofs(rig, target)
                     record = _play(rig_if, platform_drive(rig, target_poses(dofs)))

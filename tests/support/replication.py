@@ -13,6 +13,7 @@ from shakerlab.signals import Channel, TimeHistory
 def reachable_target(rig: Any, seed: int, seconds: float = 2.0) -> TimeHistory:
     """The simulated rig's own response to 3-12 Hz band-limited leg motion (1 mm RMS, faded)."""
     import scipy.signal
+
     from shakerlab.drivers import open_backend
 
     fs = rig.sample_rate
