@@ -215,7 +215,7 @@ def replication(sim_console, browser, tmp_path_factory):
 
 
 def test_replication_from_the_page_shows_iteration_rows_as_they_complete(replication):
-    import h5py
+    from shakerlab.runfile import RunFile
 
     assert "done" in replication["job"], replication["job"]
     seen = replication["seen"]
@@ -225,12 +225,12 @@ def test_replication_from_the_page_shows_iteration_rows_as_they_complete(replica
     assert seen["1"][0] < seen["2"][0] < seen["3"][0]
     # each row holds the true RMS error ratios the run file stored for that iteration
     assert len(replication["runs"]) == 1
-    with h5py.File(replication["runs"][0] / "run.h5", "r") as fh:
-        for k in ("1", "2", "3"):
-            ind = json.loads(fh["iterations"][f"{int(k):04d}"].attrs["indicators"])["indicators"]
-            stored = ind["rms_ratio (sqrt(sum e^2/sum t^2))"]
-            shown = [float(c) for c in replication["cells"][k][1:1 + len(stored)]]
-            assert shown == pytest.approx([stored[n] for n in ind["channels"]], abs=6e-5), (k, shown, stored)
+    run = RunFile(replication["runs"][0] / "run.h5")
+    for k in ("1", "2", "3"):
+        _channels, dofs, _summary = run.iteration_indicators(int(k))   # the target's DOFs, iterated
+        stored = [float(v) for v in dofs.rms_ratio]
+        shown = [float(c) for c in replication["cells"][k][1:1 + len(stored)]]
+        assert shown == pytest.approx(stored, abs=6e-5), (k, shown, stored)
 
 
 def test_page_shows_the_live_legs_of_the_rig(realtime_console, browser):

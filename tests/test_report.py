@@ -201,8 +201,8 @@ def test_renders_in_headless_chromium(report: Path, tmp_path: Path) -> None:
         assert colours is not None and len(colours) > 200
 
 
-def test_page_leads_with_verdict_dof_table_and_figures_details_collapsed(report: tuple[Path, list[dict]]) -> None:
-    index, _ = report
+def test_page_leads_with_verdict_dof_table_and_figures_details_collapsed(report: Path) -> None:
+    index = report
     page = index.read_text(encoding="utf-8")
     at = {what: page.find(marker) for what, marker in (
         ("verdict", '<span class="status'), ("dof table", "<h3>Per DOF</h3>"), ("figure", "<figure>"),

@@ -172,7 +172,7 @@ def bench_console(quick: bool = False) -> dict[str, Any]:
             # ---------------------------------------------------------- replication overhead
             (folder / "sim").mkdir()
             con = ConsoleProcess(folder / "sim", "--runs", str(runs))
-            options = make_options(max_iterations=3, seed=0, band=(2.0, 20.0))
+            options = make_options(max_iterations=3, phase_seed=0, band=(2.0, 20.0))
             from dataclasses import replace
 
             options = replace(options, identification=replace(options.identification, period=1024,

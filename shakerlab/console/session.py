@@ -665,7 +665,7 @@ class ConsoleSession:
         if "band" in args:
             extra["band"] = tuple(args["band"])
         options = make_options(tolerance=args.get("tolerance", 0.05),
-                               max_iterations=args.get("max_iterations", 6), seed=args.get("seed", 0), **extra)
+                               max_iterations=args.get("max_iterations", 6), phase_seed=args.get("seed", 0), **extra)
         ident = {k: args[a] for k, a in (("period", "period"), ("n_realisations", "realisations"),
                                          ("steps", "steps")) if a in args}
         if ident:
