@@ -20,8 +20,8 @@ spectra:
   walkers (3.7 Hz) and, with the header engaged, the knife (9.5 Hz, reciprocating,
   mainly lateral and yaw) and the auger (5.9 Hz);
 * a **broadband floor** (1-40 Hz, flat acceleration);
-* **shocks**: Poisson bumps on the rough patches (rate per metre travelled, Rayleigh
-  amplitudes), each a smooth displacement pulse (the tyre envelops an obstacle over its
+* **shocks**: bumps on the rough patches at a rate per metre travelled (per second when
+  stationary), each a smooth displacement pulse (the tyre envelops an obstacle over its
   contact length) filtered by each DOF's tyre mode and a structural mode; the
   acceleration is the second derivative of the body's displacement, so a bump leaves
   no net velocity or displacement. They give the crest factors above 6 of the
@@ -32,20 +32,53 @@ spectra:
 Each DOF is a sum of these shared sources through fixed participation factors
 (:data:`LINE_PARTICIPATION`, :data:`MODE_PARTICIPATION`; e.g. lateral and yaw carry the
 roll mode and the knife, longitudinal the pitch mode and the cleaning shoe), so the DOFs
-are coherent as on a rigid machine. Five path gains and two patch contrasts per DOF
-and condition (:data:`shakerlab.synth_conditions.CALIBRATION`) were calibrated offline
-by ``tools/calibrate_synth.py`` so that, with the default seed, duration and rate, the
-weighted RMS, 5-minute VDV and crest factor of every DOF match the thesis within a few
-per cent. Weightings assumed (ISO 2631-1, as thesis eq. 2.5 with its 1.4 factors
-implies): Wd for x and y, Wk for z, We for roll, pitch and yaw.
+are coherent as on a rigid machine. Weightings assumed (ISO 2631-1, as thesis eq. 2.5
+with its 1.4 factors implies): Wd for x and y, Wk for z, We for roll, pitch and yaw.
+
+**Length.** The thesis measured each condition "during several minutes" (ch. 3.2.2)
+and gives the VDV over 5 minutes. A record of any length from a minute to ten holds
+the same comfort values, because every source is bounded and the record holds the
+condition's populations rather than a chance draw of them:
+
+* the random sources are multisines of exact spectrum whose envelope is limited to
+  RANDOM_PEAK x their RMS (:func:`_bounded_multisine`): a Gaussian record's peak would
+  grow as sqrt(2 ln(f T)) with the length T, theirs stays at the limit;
+* the lines' amplitudes fluctuate within bounds, with their harmonics in a fixed phase;
+* the rough patches cover exactly the condition's fraction of the track;
+* the bumps arrive at the condition's rate per unit time, at stratified places, with
+  severities at the quantiles of a bounded population (:func:`shock_severities`:
+  Rayleigh, saturating where the tyre bottoms out, on the worst SHOCK_SATURATION of
+  them), so that a longer record holds more bumps of the same population; the worst
+  bump of every record is one on which the tyre bottoms out;
+* each DOF's weighted record reaches the condition's ``peak`` x its RMS and stays
+  within it (:func:`_peak_limited`: the record's amplitude spectrum is kept exactly,
+  the phases are adjusted where the peaks are). The sum of a few bounded sources still
+  reaches higher the longer the record, as its bumps and its tyre-mode motion meet at
+  more phases; a several-minute recording's largest excursion is the condition's worst
+  bump at the motion's crest, and the peak gives every record of a minute or more that
+  maximum rather than one set by how its few bumps happen to meet the motion (higher
+  in a long record, lower in a short one). The crest factor is thus a calibrated
+  property of the condition, like its RMS;
+* the independent sources' chance cross terms are removed from each DOF's level.
+
+Five path gains, two patch contrasts and the peak per DOF and condition
+(:data:`shakerlab.synth_conditions.CALIBRATION`) were calibrated offline by
+``tools/calibrate_synth.py`` on five records (the default one, three of 60 s and one of
+300 s, with other seeds), so that the weighted RMS, 5-minute VDV (``VDV_T (300 s /
+T)^(1/4)``, the fourth-root time rule by which the thesis adjusts its VDVs to five
+minutes, ch. 7.2) and crest factor of every DOF match the thesis; the tests check them
+on seeds and lengths the calibration did not see.
 
 The record is band-limited to 0.3-40 Hz (the thesis low-passed its recordings at 40 Hz
 and removed the mean), and faded in and out over one second so that a weighting filter
-or a shaker starting from rest sees no step.
+or a shaker starting from rest sees no step. The sources are generated on a grid of
+about 200 Hz (the thesis' recording rate) and the band-limited record is interpolated
+exactly to the requested rate.
 """
 
 from __future__ import annotations
 
+import functools
 import zlib
 from dataclasses import dataclass
 from importlib import resources
@@ -53,7 +86,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from shakerlab.errors import SignalError
 from shakerlab.synth_conditions import CALIBRATION, CONDITIONS, Condition, DofLevels
@@ -85,6 +118,7 @@ __all__ = [
     "patch_envelope",
     "physical_sources",
     "principal_lines",
+    "shock_severities",
     "synthesize",
     "synthesize_array",
 ]
@@ -107,6 +141,13 @@ REAR_LUG_SPACING = 0.20  # m
 BAND_LOW = 0.3  # Hz, high-pass corner of the output (ramp 0.15-0.3 Hz)
 BAND_HIGH = 40.0  # Hz, the thesis' anti-alias low-pass (ramp 40-42 Hz)
 FADE = 1.0  # s, raised-cosine fade-in and fade-out
+#: Hz, the grid the sources are generated on (the thesis' recording rate): the record is
+#: band-limited to 42 Hz, so a faster output is its exact (zero-padded spectrum)
+#: interpolation
+GENERATION_RATE = 200.0
+# the random sources' envelope limit (peak / RMS) and the phase iterations that set it
+RANDOM_PEAK = 2.2
+ENVELOPE_ITERATIONS = 8
 
 # --- tyre modes: machine on its tyres, no axle suspension (thesis: "natural frequency
 # of the tires" near 1 Hz); name -> (frequency Hz, damping ratio)
@@ -132,13 +173,21 @@ ROUGH_PATCH_TIME = 2.5
 ROUGH_FRACTION = {"none": 0.4, "field": 0.4, "unpaved": 0.3, "paved": 0.4}
 PATCH_TRANSITION = 0.5  # s
 # shocks per metre travelled (stones, ruts, potholes, joints); per second stationary
-SHOCK_DENSITY = {"field": 0.08, "unpaved": 0.15, "paved": 0.02}
+SHOCK_DENSITY = {"field": 0.08, "unpaved": 0.05, "paved": 0.02}
 STATIONARY_SHOCK_RATE = 0.1
 # structural mode each DOF's shocks ring through (Hz), besides the DOF's tyre mode
-SHOCK_MODE = {"x": 6.0, "y": 4.5, "z": 7.0, "roll": 3.5, "pitch": 5.0, "yaw": 4.0}
+SHOCK_MODE = {"x": 6.0, "y": 3.0, "z": 7.0, "roll": 3.5, "pitch": 5.0, "yaw": 4.0}
 SHOCK_TYRE_MODE = {"x": "pitch", "y": "roll", "z": "bounce", "roll": "roll",
                    "pitch": "pitch", "yaw": "roll"}
 SHOCK_DAMPING = 0.15
+# share of the bumps on which the tyre bottoms out: their severity is the population's cap
+SHOCK_SATURATION = 0.1
+SHOCK_CLEARANCE = 1.0  # s, no bump starts in the last second before the fade-out
+# the weighted record's peak limit: phase iterations at most, and the excess tolerated
+PEAK_ITERATIONS = 30
+PEAK_TOLERANCE = 0.01
+PEAK_RAISE_WIDTH = 0.4  # s, the stretch around a short record's largest excursion raised
+PEAK_MARGIN = 2.0 * FADE  # s, from either end of the record, where no excursion is raised
 SHOCK_TYRE_SHARE = 0.26  # share of a bump's response energy in the tyre mode (0.6^2/1.36)
 # a tyre rolls over an obstacle shorter than its contact patch as over a smooth bump of
 # about the patch length (enveloping): the bump's passage time is this length over the
@@ -251,13 +300,15 @@ class SourceSet:
     """The physical sources of one record, before the path gains.
 
     Attributes:
-        sample_rate: Hz.
+        sample_rate: rate of the source arrays (the generation grid), Hz.
         principal: ``(6, n)`` each DOF's principal tonal source (participation applied).
         lines: ``(6, n)`` the other tonal sources at each DOF.
         random: ``(6, n)`` the tyre modes at each DOF (random, unevenness-driven).
         floor: ``(6, n)`` the broadband floor at each DOF (random, independent).
         shocks: ``(6, n)`` shock train at each DOF.
         patches: ``(n,)`` the rough-patch indicator in [0, 1] (1 = rough).
+        output_rate: sample rate of the record assembled from them, Hz.
+        n_output: samples of that record (same duration as the ``n`` source samples).
     """
 
     sample_rate: float
@@ -267,6 +318,8 @@ class SourceSet:
     floor: FloatArray
     shocks: FloatArray
     patches: FloatArray
+    output_rate: float
+    n_output: int
 
 
 def _rng(seed: int, cond: Condition, source: str) -> np.random.Generator:
@@ -274,6 +327,11 @@ def _rng(seed: int, cond: Condition, source: str) -> np.random.Generator:
     # depend on which other sources run
     key = zlib.crc32(f"{cond.numeral}/{source}".encode())
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(key,)))
+
+
+def _fixed_phase(name: str) -> float:
+    """A phase, rad, fixed by ``name`` alone (not by the seed)."""
+    return 2.0 * np.pi * zlib.crc32(name.encode()) / 2.0**32
 
 
 def _ou(rng: np.random.Generator, n: int, fs: float, tau: float) -> FloatArray:
@@ -287,36 +345,113 @@ def _ou(rng: np.random.Generator, n: int, fs: float, tau: float) -> FloatArray:
     return np.asarray(out, dtype=np.float64)
 
 
+def _bounded_fluctuation(rng: np.random.Generator, n: int, fs: float, tau: float) -> FloatArray:
+    """Smooth random fluctuation with a uniform marginal on (-sqrt 3, sqrt 3) (unit
+    variance), correlation time about ``tau`` s, ``(n,)``: an Ornstein-Uhlenbeck process
+    through the normal distribution function."""
+    from scipy.special import ndtr
+
+    return np.sqrt(3.0) * (2.0 * ndtr(_ou(rng, n, fs, tau)) - 1.0)
+
+
 def _line_wave(line: Line, rng: np.random.Generator, n: int, fs: float) -> FloatArray:
-    """One tonal source: jittered speed and amplitude, harmonics up to BAND_HIGH, ``(n,)``."""
+    """One tonal source: jittered speed and amplitude, harmonics up to BAND_HIGH, ``(n,)``.
+
+    The harmonics keep a phase relation to the fundamental fixed by the mechanism (by
+    the source's name, not the seed), so the waveform of a line is the same in every
+    record; the log amplitude fluctuates within +-sqrt(3) x ``amplitude_jitter``
+    (a bounded fluctuation: a machine's forces do not grow without bound).
+    """
     t = np.arange(n) / fs
     drift = np.cumsum(line.speed_jitter * _ou(rng, n, fs, line.time_scale)) / fs
-    phase = 2.0 * np.pi * line.frequency * (t + drift)
-    sa = line.amplitude_jitter
-    amp = np.exp(sa * _ou(rng, n, fs, line.time_scale))
+    phase = 2.0 * np.pi * line.frequency * (t + drift) + rng.uniform(0.0, 2.0 * np.pi)
+    amp = np.exp(line.amplitude_jitter * _bounded_fluctuation(rng, n, fs, line.time_scale))
     # unit mean square over this record, not only in expectation: the slow jitter has
     # few independent values in a record, and the source's level is the condition's
     amp /= np.sqrt(np.mean(amp * amp))
     out = np.zeros(n)
     for h, a_h in enumerate(line.harmonics, start=1):
-        offset = rng.uniform(0.0, 2.0 * np.pi)
         if a_h > 0.0 and h * line.frequency < BAND_HIGH:
-            out += a_h * np.cos(h * phase + offset)
+            out += a_h * np.cos(h * phase + _fixed_phase(f"{line.name}/{h}"))
     return line.level * amp * out
 
 
-def _multisine(rng: np.random.Generator, amplitude: FloatArray, n: int) -> FloatArray:
-    """Random-phase multisine with the one-sided amplitude spectrum ``amplitude``, unit RMS.
+def _band_gain(f: FloatArray) -> FloatArray:
+    """Gain of the output band limit at ``f`` Hz: 0 below BAND_LOW/2, sine-squared ramp
+    to 1 at BAND_LOW, 1 to BAND_HIGH, cosine-squared ramp to 0 at BAND_HIGH + 2 Hz."""
+    gain = np.ones_like(f)
+    lo0 = BAND_LOW / 2.0
+    ramp = (f > lo0) & (f < BAND_LOW)
+    gain[f <= lo0] = 0.0
+    gain[ramp] = np.sin(0.5 * np.pi * (f[ramp] - lo0) / (BAND_LOW - lo0)) ** 2
+    hi1 = BAND_HIGH + 2.0
+    ramp = (f > BAND_HIGH) & (f < hi1)
+    gain[f >= hi1] = 0.0
+    gain[ramp] = np.cos(0.5 * np.pi * (f[ramp] - BAND_HIGH) / (hi1 - BAND_HIGH)) ** 2
+    return gain
 
-    Deterministic amplitudes, uniform random phases: the record has exactly the
-    prescribed spectrum, so its level does not depend on the seed.
+
+def _weighting_response(dof: str, f: FloatArray) -> NDArray[np.complex128]:
+    """Complex analog response of ``dof``'s comfort weighting at ``f`` Hz."""
+    from shakerlab.comfort import weighting
+
+    return weighting(DOF_WEIGHTINGS[dof]).response(f)
+
+
+def _freqs(n: int, fs: float) -> FloatArray:
+    """The rfft bins of ``n`` samples at ``fs`` Hz."""
+    return np.asarray(np.fft.rfftfreq(n, 1.0 / fs), dtype=np.float64)
+
+
+@functools.lru_cache(maxsize=16)
+def _grid(dof: str, n: int, fs: float) -> tuple[FloatArray, FloatArray, NDArray[np.complex128]]:
+    """The rfft bins of ``n`` samples at ``fs`` Hz, the band limit's gain and ``dof``'s
+    weighting on them (cached: read-only)."""
+    f = _freqs(n, fs)
+    gain = _band_gain(f)
+    weighting = np.asarray(_weighting_response(dof, f), dtype=np.complex128)
+    for a in (f, gain, weighting):
+        a.flags.writeable = False
+    return f, gain, weighting
+
+
+def _bounded_multisine(
+    rng: np.random.Generator,
+    amplitude: FloatArray,
+    n: int,
+    *,
+    weighting: NDArray[np.complex128] | None = None,
+) -> FloatArray:
+    """Random-phase multisine of ``n`` samples with the one-sided amplitude spectrum
+    ``amplitude`` (``n // 2 + 1`` bins), unit RMS, and a bounded envelope.
+
+    The amplitudes are deterministic and the phases random, so the record has exactly
+    the prescribed spectrum; the phases are then adjusted so that the envelope (the
+    modulus of the analytic signal) stays within RANDOM_PEAK x RMS: limit the envelope,
+    restore the amplitude spectrum, repeat (the time-frequency swapping of Van der
+    Ouderaa, Schoukens and Renneboog 1988). A Gaussian record's maximum grows without
+    bound with its length (about sqrt(2 ln(f T))); this one's stays at the limit, as a
+    measured record's crest factor does. With ``weighting`` (complex response on the
+    bins) the limit holds for the record seen through that comfort weighting.
     """
-    phases = rng.uniform(0.0, 2.0 * np.pi, amplitude.size)
-    spec = amplitude * np.exp(1j * phases)
-    spec[0] = 0.0
-    x = np.fft.irfft(spec, n)
-    rms = float(np.sqrt(np.mean(x * x)))
-    return x / rms if rms > 0.0 else x
+    from scipy import fft
+
+    target = amplitude if weighting is None else amplitude * np.abs(weighting)
+    target = np.where(np.arange(target.size) == 0, 0.0, target)
+    spec = target * np.exp(1j * rng.uniform(0.0, 2.0 * np.pi, target.size))
+    for _ in range(ENVELOPE_ITERATIONS):
+        x = fft.irfft(spec, n)
+        envelope = np.hypot(x, fft.irfft(-1j * spec, n))
+        limit = RANDOM_PEAK * float(np.sqrt(np.mean(x * x)))
+        x *= np.minimum(1.0, limit / np.maximum(envelope, 1e-300))
+        spectrum = fft.rfft(x)
+        spec = target * spectrum / np.maximum(np.abs(spectrum), 1e-300)
+    if weighting is not None:
+        w = np.abs(weighting)
+        spec = np.where(w > 0.0, spec / np.where(w > 0.0, weighting, 1.0), 0.0)
+    out = np.asarray(fft.irfft(spec, n), dtype=np.float64)
+    rms = float(np.sqrt(np.mean(out * out)))
+    return out / rms if rms > 0.0 else out
 
 
 def _mode_response(f: FloatArray, fn: float, zeta: float) -> FloatArray:
@@ -342,11 +477,12 @@ def _random_level(cond: Condition) -> float:
 def _random_sources(cond: Condition, seed: int, n: int, fs: float) -> tuple[FloatArray, FloatArray]:
     """Tyre modes and broadband floor at each DOF, each ``(6, n)``.
 
-    The tyre modes are shared (through MODE_PARTICIPATION, so the DOFs are coherent);
-    each DOF's sum is scaled to its expected RMS, ``level sqrt(sum of participation^2)``,
-    which removes the seed-dependent cross terms of overlapping modes from its level.
-    The floor is independent per DOF: flat acceleration from 1 Hz (fourth-order
-    roll-off below) to BAND_HIGH, RMS ``level``.
+    Each tyre mode is a bounded multisine (:func:`_bounded_multisine`) shared by the
+    DOFs through MODE_PARTICIPATION, so the DOFs are coherent; each DOF's sum is scaled
+    to its expected RMS, ``level sqrt(sum of participation^2)``, which removes the
+    seed-dependent cross terms of overlapping modes from its level. The floor is
+    independent per DOF: flat acceleration from 1 Hz (fourth-order roll-off below) to
+    BAND_HIGH, RMS ``level``, bounded as the DOF's comfort weighting sees it.
     """
     level = _random_level(cond)
     modes = np.zeros((6, n))
@@ -354,20 +490,22 @@ def _random_sources(cond: Condition, seed: int, n: int, fs: float) -> tuple[Floa
     if level == 0.0:
         return modes, floor
     f: FloatArray = np.asarray(np.fft.rfftfreq(n, 1.0 / fs), dtype=np.float64)
+    band = _band_gain(f)
     lo, hi = UNEVENNESS_BAND
     for mode, (fn, zeta) in TYRE_MODES.items():
         # displacement ASD ~ 1/f (ISO 8608, waviness 2) -> acceleration ASD ~ f
-        amplitude = _band(f, lo, hi) * _mode_response(f, fn, zeta) * f
-        x = _multisine(_rng(seed, cond, f"tyre mode {mode}"), amplitude, n)
+        amplitude = band * _band(f, lo, hi) * _mode_response(f, fn, zeta) * f
+        x = _bounded_multisine(_rng(seed, cond, f"tyre mode {mode}"), amplitude, n)
         modes += np.outer(MODE_PARTICIPATION[mode], x)
     expected = np.sqrt(np.sum(np.square(list(MODE_PARTICIPATION.values())), axis=0))
     actual = np.sqrt(np.mean(modes * modes, axis=1))
     modes *= (level * np.divide(expected, actual, out=np.zeros(6), where=actual > 0))[:, None]
     # machine and structure broadband: nothing below the tyre modes (fourth-order
     # roll-off under 1 Hz), where content would only cost the rig displacement
-    floor_amp = _band(f, 1.0, 1e9, order=4) * (f <= BAND_HIGH)
+    floor_amp = band * _band(f, 1.0, 1e9, order=4)
     for d, name in enumerate(DOF_NAMES):
-        floor[d] = level * _multisine(_rng(seed, cond, f"floor {name}"), floor_amp, n)
+        floor[d] = level * _bounded_multisine(_rng(seed, cond, f"floor {name}"), floor_amp, n,
+                                              weighting=_weighting_response(name, f))
     return modes, floor
 
 
@@ -409,9 +547,24 @@ def _shock_pulse(cond: Condition) -> float:
     return SHOCK_PULSE_MIN
 
 
-def _shock_responses(dof: str, fs: float, pulse: float) -> list[tuple[float, FloatArray]]:
-    """A DOF's responses to a bump: (share of energy, unit-energy acceleration response)
-    of its tyre mode and of its structural mode, each ``(m,)`` over 8 s.
+def shock_severities(u: ArrayLike) -> FloatArray:
+    """Severity of the bumps at quantiles ``u`` in [0, 1) of the shock population.
+
+    A bump's raw severity is Rayleigh distributed; the tyre bottoms out on the worst
+    ones (the SHOCK_SATURATION share of bumps), whose severity is the cap: a bounded
+    distribution with an atom at its top, scaled to unit mean square (the Rayleigh
+    second moment below the cap ``c`` is ``2 (1 - exp(-c^2/2))``).
+    """
+    q = np.asarray(u, dtype=np.float64)
+    cap = np.sqrt(-2.0 * np.log(SHOCK_SATURATION))
+    raw = np.sqrt(-2.0 * np.log1p(-np.minimum(q, 1.0 - 1e-12)))
+    return np.minimum(raw, cap) / np.sqrt(2.0 * (1.0 - SHOCK_SATURATION))
+
+
+def _shock_response(dof: str, fs: float, pulse: float) -> FloatArray:
+    """A DOF's unit-energy acceleration response to a bump, ``(m,)`` over 8 s
+    (``sum h^2 / fs = 1``): its tyre mode (SHOCK_TYRE_SHARE of the energy) and its
+    structural mode.
 
     The bump is a half-sine displacement of duration ``pulse`` s; each mode (fn,
     damping zeta) responds with displacement ``H(s) B(s)``, ``H = wn^2/(s^2 + 2 zeta wn s
@@ -425,25 +578,29 @@ def _shock_responses(dof: str, fs: float, pulse: float) -> list[tuple[float, Flo
     s = 2j * np.pi * f
     spectrum = np.fft.rfft(bump)
     tyre_fn, tyre_zeta = TYRE_MODES[SHOCK_TYRE_MODE[dof]]
-    out = []
+    out = np.zeros(m)
     for fn, zeta, share in ((tyre_fn, tyre_zeta, SHOCK_TYRE_SHARE),
                             (SHOCK_MODE[dof], SHOCK_DAMPING, 1.0 - SHOCK_TYRE_SHARE)):
         wn = 2.0 * np.pi * fn
         h = np.fft.irfft(s * s * wn * wn / (s * s + 2.0 * zeta * wn * s + wn * wn) * spectrum, m)
-        out.append((share, h / np.sqrt(np.sum(h * h) / fs)))
-    return out
+        out += np.sqrt(share) * h / np.sqrt(np.sum(h * h) / fs)
+    return out / np.sqrt(np.sum(out * out) / fs)
 
 
 def _shock_sources(
     cond: Condition, seed: int, n: int, fs: float, patches: FloatArray
 ) -> FloatArray:
-    """Poisson shock train through each DOF's modes, ``(6, n)``; RMS sqrt(rate) x level.
+    """The shock train through each DOF's modes, ``(6, n)``; RMS sqrt(rate) x level.
 
-    The bumps lie on the rough patches: candidates at the condition's rate divided by
-    the rough fraction are kept with probability ``patches`` at their instant. Each
-    mode's part of the train is scaled to its expected energy: the record's shock energy
-    is the condition's (like the track's roughness), only the bumps' places and sizes
-    are random.
+    A record of T s holds the condition's shock population: ``rate x T`` bumps (rounded
+    at random), at the quantiles of :func:`shock_severities` (one per stratum) in random
+    order, at stratified random places on the rough patches clear of the fades. A
+    longer record holds more bumps of the same population, so its worst bump is near the
+    population's cap at any length from a few bumps on, and its sums of squares and
+    fourth powers are the population's. Each bump lifts the machine (z) under one wheel:
+    left or right sets the sign of y, roll and yaw, front or rear that of x, pitch and
+    yaw. Each DOF's train is scaled to its expected comfort-weighted energy, so that only
+    the overlaps of the bumps' ringing are left to chance.
     """
     from scipy.signal import fftconvolve
 
@@ -452,48 +609,40 @@ def _shock_sources(
     if rate == 0.0:
         return out
     rng = _rng(seed, cond, "shocks")
-    rough = max(float(np.mean(patches)), 0.05)
-    candidates = rng.integers(0, n, rng.poisson(rate * n / fs / rough))
-    index = candidates[rng.random(candidates.size) < patches[candidates]]
-    count = index.size
-    if count == 0:
+    duration = n / fs
+    count = int(np.floor(rate * duration + rng.random()))
+    t = np.arange(n) / fs
+    clear = (t >= FADE) & (t <= duration - FADE - SHOCK_CLEARANCE)
+    rough_time = np.cumsum(patches * clear)
+    if count == 0 or rough_time[-1] <= 0.0:
         return out
-    # Rayleigh amplitudes; each DOF sees the bump with its own sign and share (left or
-    # right wheel, front or rear axle)
-    amplitude = rng.rayleigh(np.sqrt(0.5), count)
-    share = rng.uniform(0.5, 1.5, (6, count)) * rng.choice([-1.0, 1.0], (6, count))
-    expected_ms = rate * _shock_level(cond) ** 2
+    places = (np.arange(count) + 0.5 + rng.uniform(-0.25, 0.25, count)) / count * rough_time[-1]
+    index = np.minimum(np.searchsorted(rough_time, places), n - 1)
+    quantiles = (rng.permutation(count) + rng.random(count)) / count
+    # the worst bump of a record of a minute or more is one on which the tyre bottoms out
+    quantiles[np.argmax(quantiles)] = 1.0
+    severity = shock_severities(quantiles)
+    side = rng.choice([-1.0, 1.0], count)
+    axle = rng.choice([-1.0, 1.0], count)
+    signs = {"x": axle, "y": side, "z": np.ones(count), "roll": side, "pitch": axle,
+             "yaw": side * axle}
+    m = int(round(8.0 * fs))
+    level = _shock_level(cond)
     for d, name in enumerate(DOF_NAMES):
+        response = _shock_response(name, fs, _shock_pulse(cond))
         impulses = np.zeros(n)
-        np.add.at(impulses, index, amplitude * share[d])
-        responses = _shock_responses(name, fs, _shock_pulse(cond))
-        for energy, h in responses:
-            part = fftconvolve(impulses, h)[:n]
-            ms = float(np.mean(part * part))
-            if ms > 0.0:
-                out[d] += part * np.sqrt(energy * expected_ms / ms)
-        # the few bumps of a record overlap at random, which moves energy between the
-        # slow tyre ringing and the fast pulse: fix the comfort-weighted energy too (at
-        # the single bump's weighted share of the expected energy)
-        single = sum(np.sqrt(energy) * h for energy, h in responses)
-        expected_w = expected_ms * _weighted_share(single, fs, name)
-        actual_w = float(np.mean(out[d] * out[d])) * _weighted_share(out[d], fs, name)
-        if actual_w > 0.0:
-            out[d] *= np.sqrt(expected_w / actual_w)
+        np.add.at(impulses, index, severity * signs[name])
+        train = fftconvolve(impulses, response)[:n]
+        # expected weighted mean square: rate x (unit mean-square severities) x the
+        # weighted energy of the unit-energy response
+        _fh, gain_h, weighting_h = _grid(name, m, fs)
+        wh = np.abs(np.fft.rfft(response)) * np.abs(weighting_h) * gain_h
+        expected = rate * level**2 * _power_ms(wh * wh, m) * m / fs
+        _f, gain, weighting = _grid(name, n, fs)
+        wt = np.abs(np.fft.rfft(train)) * np.abs(weighting) * gain
+        actual = _power_ms(wt * wt, n)
+        out[d] = train * np.sqrt(expected / actual) if actual > 0.0 else train
     return out
-
-
-def _weighted_share(x: FloatArray, fs: float, dof: str) -> float:
-    """Share of ``x``'s power left by the DOF's comfort weighting (analog response)."""
-    from shakerlab.comfort import weighting
-
-    power = np.abs(np.fft.rfft(x)) ** 2
-    total = float(power.sum())
-    if total == 0.0:
-        return 0.0
-    f = np.fft.rfftfreq(x.size, 1.0 / fs)
-    gain = np.abs(weighting(DOF_WEIGHTINGS[dof]).response(f)) ** 2
-    return float(np.dot(power, gain)) / total
 
 
 def _patches(cond: Condition, seed: int, n: int, fs: float) -> FloatArray:
@@ -501,8 +650,10 @@ def _patches(cond: Condition, seed: int, n: int, fs: float) -> FloatArray:
 
     Alternating patches with gamma-distributed (shape 2) lengths: rough patches of mean
     length ROUGH_PATCH[surface] travelled (or ROUGH_PATCH_TIME when stationary, where
-    the "patches" are bursts of load), a rough fraction ROUGH_FRACTION, and
-    raised-cosine transitions of PATCH_TRANSITION s.
+    the "patches" are bursts of load), and raised-cosine transitions of PATCH_TRANSITION
+    s. The rough and the smooth lengths are then scaled so that the record's rough
+    fraction is exactly the condition's ROUGH_FRACTION: only the arrangement of the
+    patches is random, not how much of the track is rough.
     """
     if cond.speed > 0.0:
         t_rough = ROUGH_PATCH[cond.surface] / cond.speed
@@ -514,23 +665,38 @@ def _patches(cond: Condition, seed: int, n: int, fs: float) -> FloatArray:
     rng = _rng(seed, cond, "patches")
     total = n / fs
     state = bool(rng.random() < q)
-    edges = [0.0]
     # first patch: a residual length, so that t = 0 is a random point of the sequence
-    first = rng.gamma(2.0, (t_rough if state else t_smooth) / 2.0) * rng.random()
-    edges.append(first)
+    lengths = [rng.gamma(2.0, (t_rough if state else t_smooth) / 2.0) * rng.random()]
     rough = [state]
-    while edges[-1] < total:
+    while sum(lengths) < total:
         state = not state
         rough.append(state)
-        edges.append(edges[-1] + rng.gamma(2.0, (t_rough if state else t_smooth) / 2.0))
+        lengths.append(rng.gamma(2.0, (t_rough if state else t_smooth) / 2.0))
+    seg = np.asarray(lengths)
+    is_rough = np.asarray(rough)
+    # the parts of the segments inside the record, then the exact rough fraction
+    ends = np.minimum(np.cumsum(seg), total)
+    inside = np.diff(np.concatenate([[0.0], ends]))
+    r_total, s_total = float(inside[is_rough].sum()), float(inside[~is_rough].sum())
+    if r_total > 0.0 and s_total > 0.0:
+        inside = np.where(is_rough, inside * q * total / r_total,
+                          inside * (1.0 - q) * total / s_total)
+    edges = np.concatenate([[0.0], np.cumsum(inside)])
     t = np.arange(n) / fs
-    idx = np.searchsorted(np.asarray(edges), t, side="right") - 1
-    indicator = np.asarray(rough, dtype=np.float64)[idx]
+    idx = np.minimum(np.searchsorted(edges, t, side="right") - 1, is_rough.size - 1)
+    indicator = is_rough.astype(np.float64)[idx]
     m = max(1, int(round(PATCH_TRANSITION * fs)))
     kernel = np.hanning(m + 2)[1:-1]
     kernel /= kernel.sum()
     padded = np.pad(indicator, (m, m), mode="edge")
     return np.convolve(padded, kernel, mode="same")[m:-m]
+
+
+def _generation_size(n: int, fs: float) -> int:
+    """Samples of the generation grid for an output record of ``n`` samples at ``fs``."""
+    if fs <= GENERATION_RATE:
+        return n
+    return int(np.ceil(n * GENERATION_RATE / fs))
 
 
 def physical_sources(
@@ -542,18 +708,24 @@ def physical_sources(
 ) -> SourceSet:
     """Generate the physical sources of condition ``cond`` (before the path gains).
 
+    The sources are generated on a grid of about GENERATION_RATE (the output's length,
+    ``ceil(n GENERATION_RATE / sample_rate)`` samples); :func:`combine` interpolates the
+    band-limited record exactly to ``sample_rate``.
+
     Raises:
         SignalError: unknown condition, sample rate below 100 Hz (the output carries
             content to 40 Hz and the comfort weightings need 100 Hz), or a duration
             shorter than 10 s.
     """
     c = condition(cond) if isinstance(cond, str) else cond
-    fs = float(sample_rate)
-    if not np.isfinite(fs) or fs < 100.0:
+    fs_out = float(sample_rate)
+    if not np.isfinite(fs_out) or fs_out < 100.0:
         raise SignalError(f"sample rate {sample_rate!r} Hz: must be at least 100 Hz")
     if not np.isfinite(duration) or duration < 10.0:
         raise SignalError(f"duration {duration!r} s: must be at least 10 s")
-    n = int(round(duration * fs))
+    n_out = int(round(duration * fs_out))
+    n = _generation_size(n_out, fs_out)
+    fs = fs_out * n / n_out
     principal, rest = _line_sources(c, int(seed), n, fs)
     patches = _patches(c, int(seed), n, fs)
     modes, floor = _random_sources(c, int(seed), n, fs)
@@ -565,6 +737,8 @@ def physical_sources(
         floor=floor,
         shocks=_shock_sources(c, int(seed), n, fs, patches),
         patches=patches,
+        output_rate=fs_out,
+        n_output=n_out,
     )
 
 
@@ -582,30 +756,33 @@ def patch_envelope(patches: FloatArray, contrast: float) -> FloatArray:
     return env / np.sqrt(ms) if ms > 0.0 else np.ones_like(patches)
 
 
+def _fade(n: int, fs: float) -> FloatArray | None:
+    """Raised-cosine fade-in and fade-out window of FADE s, ``(n,)`` (None if too short)."""
+    m = int(round(FADE * fs))
+    if not 0 < 2 * m <= n:
+        return None
+    window = np.ones(n)
+    window[:m] = np.sin(0.5 * np.pi * np.arange(m) / m) ** 2
+    window[n - m:] = window[:m][::-1]
+    return window
+
+
+def _faded(y: FloatArray, fs: float) -> FloatArray:
+    """``y`` (last axis time) faded in and out, zero mean, starting and ending at zero."""
+    window = _fade(y.shape[-1], fs)
+    if window is None:
+        return y
+    y = y * window
+    # the fades leave a small mean; remove it with the window's shape so that the
+    # record still starts and ends at exactly zero
+    return y - (np.mean(y, axis=-1, keepdims=True) / np.mean(window)) * window
+
+
 def band_limit(x: FloatArray, fs: float) -> FloatArray:
     """Zero-phase band limit to BAND_LOW-BAND_HIGH Hz, fade in/out, zero mean; last axis."""
     n = x.shape[-1]
-    f = np.fft.rfftfreq(n, 1.0 / fs)
-    gain = np.ones_like(f)
-    lo0 = BAND_LOW / 2.0
-    ramp = (f > lo0) & (f < BAND_LOW)
-    gain[f <= lo0] = 0.0
-    gain[ramp] = np.sin(0.5 * np.pi * (f[ramp] - lo0) / (BAND_LOW - lo0)) ** 2
-    hi1 = BAND_HIGH + 2.0
-    ramp = (f > BAND_HIGH) & (f < hi1)
-    gain[f >= hi1] = 0.0
-    gain[ramp] = np.cos(0.5 * np.pi * (f[ramp] - BAND_HIGH) / (hi1 - BAND_HIGH)) ** 2
-    y = np.fft.irfft(np.fft.rfft(x, axis=-1) * gain, n, axis=-1)
-    m = int(round(FADE * fs))
-    if 0 < 2 * m <= n:
-        window = np.ones(n)
-        window[:m] = np.sin(0.5 * np.pi * np.arange(m) / m) ** 2
-        window[n - m:] = window[:m][::-1]
-        y = y * window
-        # the fades leave a small mean; remove it with the window's shape so that the
-        # record still starts and ends at exactly zero
-        y = y - (np.mean(y, axis=-1, keepdims=True) / np.mean(window)) * window
-    return y
+    gain = _band_gain(_freqs(n, fs))
+    return _faded(np.fft.irfft(np.fft.rfft(x, axis=-1) * gain, n, axis=-1), fs)
 
 
 def modulate(x: FloatArray, patches: FloatArray, contrast: float) -> FloatArray:
@@ -624,29 +801,126 @@ def modulate(x: FloatArray, patches: FloatArray, contrast: float) -> FloatArray:
 
 
 def combine(
-    groups: dict[str, FloatArray], patches: FloatArray, levels: DofLevels, fs: float
+    groups: dict[str, FloatArray],
+    patches: FloatArray,
+    levels: DofLevels,
+    fs: float,
+    dof: str,
+    *,
+    n_output: int | None = None,
 ) -> FloatArray:
-    """One DOF's record, ``(n,)``, from its source groups (``principal``, ``lines``,
-    ``random``, ``floor``, ``shocks``, each ``(n,)``) and its calibrated levels."""
-    x = (
+    """One DOF's record from its source groups (``principal``, ``lines``, ``random``,
+    ``floor``, ``shocks``, each ``(n,)`` at ``fs`` Hz) and its calibrated levels.
+
+    The contributions are band-limited and their sum is scaled to the sum of their
+    comfort-weighted mean squares (``dof``'s weighting): the independent sources' cross
+    terms, which are zero in expectation but not in one record, do not move the
+    record's level. With a ``levels.peak`` the weighted record is held within ``peak`` x
+    that RMS (:func:`_peak_limited`). The record is then interpolated exactly
+    (zero-padded spectrum) to ``n_output`` samples over the same duration (default
+    ``n``), faded in and out.
+
+    Returns:
+        ``(n_output,)`` in m/s^2 or rad/s^2.
+    """
+    from scipy import fft
+
+    n = patches.size
+    terms = [
         modulate(levels.principal * groups["principal"] + levels.lines * groups["lines"],
-                 patches, levels.line_contrast)
-        + levels.random * modulate(groups["random"], patches, levels.random_contrast)
-        + levels.floor * groups["floor"]
-        + levels.shocks * groups["shocks"]
-    )
-    return band_limit(x, fs)
+                 patches, levels.line_contrast),
+        levels.random * modulate(groups["random"], patches, levels.random_contrast),
+        levels.floor * groups["floor"],
+        levels.shocks * groups["shocks"],
+    ]
+    _f, gain, weighting = _grid(dof, n, fs)
+    w2 = np.abs(weighting) ** 2 * gain * gain
+    total = np.zeros(gain.size, dtype=np.complex128)
+    expected = 0.0
+    for term in terms:
+        if np.any(term):
+            spectrum = fft.rfft(term)
+            expected += _power_ms(np.abs(spectrum) ** 2 * w2, n)
+            total += spectrum
+    actual = _power_ms(np.abs(total) ** 2 * w2, n)
+    total *= gain * (np.sqrt(expected / actual) if actual > 0.0 else 1.0)
+    if levels.peak > 0.0 and expected > 0.0:
+        total = _peak_limited(total, weighting, n, levels.peak * np.sqrt(expected), fs=fs)
+    k = n if n_output is None else int(n_output)
+    y = np.asarray(fft.irfft(total * (k / n), k), dtype=np.float64)
+    return _faded(y, fs * k / n)
+
+
+def _power_ms(power: FloatArray, n: int) -> float:
+    """Mean square of the ``n``-sample record whose rfft has squared modulus ``power``."""
+    total = 2.0 * float(np.sum(power)) - float(power[0])
+    if n % 2 == 0:
+        total -= float(power[-1])
+    return total / (n * n)
+
+
+def _peak_limited(
+    spectrum: NDArray[np.complex128],
+    weighting: NDArray[np.complex128],
+    n: int,
+    limit: float,
+    *,
+    fs: float,
+) -> NDArray[np.complex128]:
+    """The rfft of an ``n``-sample record (``fs`` Hz) whose weighted version reaches
+    ``limit`` and stays within it.
+
+    The record seen through ``weighting`` (complex response on the bins) is clipped at
+    +-``limit``, or, when its largest excursion falls short of the limit (a record whose
+    worst bump did not happen to meet the motion's crest), that excursion is raised to
+    it over PEAK_RAISE_WIDTH s (a Hann-shaped local gain; the largest excursion at least
+    PEAK_MARGIN s from either end); then its amplitude spectrum is restored, keeping the
+    new phases, until that excursion is within PEAK_TOLERANCE of the limit and none
+    exceeds it by more (at most PEAK_ITERATIONS times). The amplitude spectrum,
+    so the PSD, the RMS and the lines, stays exactly the record's; only the phases move,
+    where the peaks are.
+    """
+    from scipy import fft
+
+    magnitude = np.abs(spectrum * weighting)
+    keep = magnitude > 0.0
+    weighted = spectrum * weighting
+    half = max(1, int(round(0.5 * PEAK_RAISE_WIDTH * fs)))
+    bell = np.hanning(2 * half + 1)
+    # the excursion raised lies clear of the fades (and of the start of a weighting
+    # filter run from rest, for which the record is not periodic)
+    margin = min(int(round(PEAK_MARGIN * fs)), max(0, n // 2 - half - 1))
+    for _ in range(PEAK_ITERATIONS):
+        x = fft.irfft(weighted, n)
+        peak = float(np.max(np.abs(x)))
+        k = margin + int(np.argmax(np.abs(x[margin:n - margin])))
+        inner = float(abs(x[k]))
+        if (abs(inner / limit - 1.0) <= PEAK_TOLERANCE
+                and peak <= limit * (1.0 + PEAK_TOLERANCE)) or peak == 0.0:
+            break
+        if peak > limit * (1.0 + PEAK_TOLERANCE):
+            x = np.clip(x, -limit, limit)
+        else:
+            lo, hi = max(0, k - half), min(n, k + half + 1)
+            x[lo:hi] *= 1.0 + (limit / inner - 1.0) * bell[lo - k + half:hi - k + half]
+        new = fft.rfft(x)
+        modulus = np.abs(new)
+        weighted = np.where(keep & (modulus > 0.0),
+                            magnitude * new / np.where(modulus > 0.0, modulus, 1.0), 0.0)
+    out = np.where(keep, weighted / np.where(keep, weighting, 1.0), 0.0)
+    return np.asarray(out, dtype=np.complex128)
 
 
 def assemble_dof(sources: SourceSet, dof: int, levels: DofLevels) -> FloatArray:
-    """One DOF's record, ``(n,)``, from the sources and that DOF's calibrated levels."""
+    """One DOF's record, ``(n_output,)``, from the sources and that DOF's calibrated levels."""
     groups = {g: getattr(sources, g)[dof] for g in ("principal", "lines", "random", "floor",
                                                      "shocks")}
-    return combine(groups, sources.patches, levels, sources.sample_rate)
+    return combine(groups, sources.patches, levels, sources.sample_rate, DOF_NAMES[dof],
+                   n_output=sources.n_output)
 
 
 def assemble(sources: SourceSet, levels: tuple[DofLevels, ...]) -> FloatArray:
-    """The six-DOF record, ``(n, 6)`` in m/s^2 and rad/s^2."""
+    """The six-DOF record, ``(n_output, 6)`` in m/s^2 and rad/s^2, at the output rate."""
     if len(levels) != 6:
         raise SignalError(f"need levels for 6 DOFs, got {len(levels)}")
     return np.column_stack([assemble_dof(sources, d, lv) for d, lv in enumerate(levels)])
@@ -688,9 +962,11 @@ def synthesize(
 
     Args:
         cond: a :class:`Condition` or its numeral (``"IX"``).
-        duration: record length, s (default 81.92 s = 65536 samples at 800 Hz).
+        duration: record length, s, at least 10 (default 81.92 s = 65536 samples at
+            800 Hz); the calibrated comfort values hold for any length from 60 s to
+            600 s (the 5-minute VDV by the fourth-root time rule).
         sample_rate: Hz, at least 100 (default 800, the rig's rate).
-        seed: seed of the random sources; the calibration holds for the default.
+        seed: seed of the random sources; the calibrated values hold for any seed.
 
     Returns:
         A :class:`~shakerlab.signals.TimeHistory` with channels ``x y z roll pitch

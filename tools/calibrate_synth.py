@@ -1,12 +1,15 @@
 """Calibrate the field-target synthesiser against thesis Tables 3.2 and 7.2.
 
 For each condition with published comfort values this script generates the physical
-sources of :mod:`shakerlab.synth` with the default seed, rate and duration, and, DOF by
-DOF, searches the shares of weighted power of the five source groups (principal line,
-other lines, tyre modes, floor, shocks) and the two patch contrasts so that the 5-minute VDV and
-the crest factor of the weighted record match the thesis; the overall gain then sets the
-weighted RMS exactly. The resulting path gains replace the table between the markers in
-``shakerlab/synth_conditions.py`` (``--write``).
+sources of :mod:`shakerlab.synth` for an ensemble of records (ENSEMBLE: the default
+81.92 s record, three of 60 s and one of 300 s with other seeds; not the seeds 1-3 the
+tests check), and, DOF by DOF, searches the shares of weighted power of the five source groups
+(principal line, other lines, tyre modes, floor, shocks) and the two patch contrasts so
+that the 5-minute VDV and the crest factor of every record match the thesis (the mean
+and the worst squared log errors of the ensemble both count); the weighted record's
+peak limit is then set so that the ensemble's crest factors centre on the thesis', and
+the overall gain so that their weighted RMS does. The resulting levels replace the table between the
+markers in ``shakerlab/synth_conditions.py`` (``--write``).
 
 Besides the comfort values, barriers keep what the thesis' spectra show and what its
 rig could replay: the unevenness band 0.5-2.5 Hz carrying most of the roll and pitch
@@ -16,7 +19,9 @@ displacement, velocity and acceleration peaks within the rig's amplitudes and it
 +-2 g sensors (see the constants below).
 
 Weightings (ISO 2631-1): Wd for x and y, Wk for z, We for roll, pitch and yaw.
-VDV_5min = VDV_T (300 s / T)^(1/4).
+VDV_5min = VDV_T (300 s / T)^(1/4): the thesis adjusts the VDV of a record of T s "to
+give the equivalent value for a five minutes drive" (ch. 7.2) by the t^(1/4) time
+dependence of ch. 2.1.3 (ISO 2631-1).
 
 Condition IX: Table 7.2 prints the RMS and VDV of the harvesting condition replicated at
 the cab base ("in" column) but no crest factor; the crest targets used are those of the
@@ -27,8 +32,10 @@ Usage (from the repository root)::
     python tools/calibrate_synth.py            # calibrate, print the table
     python tools/calibrate_synth.py --write    # ... and store it in synth_conditions.py
     python tools/calibrate_synth.py --check    # only print achieved vs thesis values
+    python tools/calibrate_synth.py --check --durations 60 300 600 --seeds 1 2 3
     python tools/calibrate_synth.py --conditions V VII --save a.json   # part of the work
     python tools/calibrate_synth.py --merge a.json b.json             # store the parts
+    python tools/calibrate_synth.py --refine --conditions V --save v.json  # peaks, gains only
     python tools/calibrate_synth.py --write-bundled   # regenerate the bundled targets
 """
 
@@ -37,12 +44,18 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import re
 import sys
 from pathlib import Path
 
-import numpy as np
-from scipy.optimize import minimize
+# one BLAS thread: the search evaluates many small products, for which a threaded BLAS
+# on a shared machine is hundreds of times slower
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from scipy.optimize import minimize  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -84,11 +97,25 @@ DISPLACEMENT_LIMIT = np.array([0.065, 0.065, 0.065, 0.085, 0.085, 0.085])  # m, 
 VELOCITY_LIMIT = np.array([0.35, 0.35, 0.35, 0.5, 0.5, 0.5])  # m/s, rad/s
 # peak (unweighted) acceleration per DOF, m/s^2 and rad/s^2: the rig's +-2 g sensors sit
 # 0.4-0.6 m from the reference point, so z plus 0.6 m x a rotation must stay well inside
-# 2 g; weighting suppresses content (rotations above a few Hz) the sensors still see
-ACCEL_LIMIT = np.array([4.0, 5.0, 8.5, 10.0, 10.0, 10.0])
+# 2 g; weighting suppresses content (rotations above a few Hz) the sensors still see;
+# likewise y plus 0.6 m x yaw at the lateral sensors (a bump under one wheel moves both)
+ACCEL_LIMIT = np.array([4.0, 6.0, 8.5, 10.0, 10.0, 10.0])
+# ... and where a condition's bumps drive y and yaw together to a lateral sensor's 2 g
+# (XIV, unpaved road: y 6.3 m/s^2 and yaw 7 rad/s^2 reached 10.2 m/s^2 at y2 with the
+# yaw at 10), a lower limit for that DOF
+ACCEL_LIMIT_OF: dict[str, dict[str, float]] = {"XIV": {"yaw": 5.0}}
 PEAK_FACTOR = 4.0  # peak / RMS of displacement and velocity in the fast search
-RESTARTS = 4  # searches per DOF at most, until VDV and crest are within GOOD_ENOUGH (log)
-GOOD_ENOUGH = 0.03
+RESTARTS = 2  # searches per DOF at most, until every record is within GOOD_ENOUGH (log)
+GOOD_ENOUGH = 0.05
+N_STARTS = 300  # random starts of the fast search
+FAST_CANDIDATES = 5  # of which the best are refined (fast), then
+POLISHED = 2  # refined on the exact records, at most this many iterations each:
+POLISH_ITERATIONS = 150
+PEAK_REFINEMENTS = 2
+# the records the levels are fitted on, (duration s, seed): the default record, three
+# short ones (where a record's peak and fourth moment vary most) and a five-minute one;
+# the seeds are not those the tests check, 1-3
+ENSEMBLE = ((81.92, 2009), (60.0, 2010), (60.0, 2012), (60.0, 2013), (300.0, 2011))
 BARRIER = 30.0  # weight of the squared log excess over a limit or a spectral requirement
 # what the thesis' spectra show (ch. 3.2, Fig. 3.8): when driving, the unevenness band
 # 0.5-2.5 Hz carries most of the roll and pitch in transport (power in 0.5-2.5 Hz over
@@ -112,24 +139,32 @@ def _weight(x: np.ndarray, fs: float, dof: str) -> np.ndarray:
 
 
 def _metrics(aw: np.ndarray, fs: float) -> tuple[float, float, float]:
-    """Weighted RMS, 5-minute VDV, crest factor of a weighted record."""
+    """Weighted RMS, 5-minute VDV, crest factor of a weighted record.
+
+    The 5-minute VDV of a record of T s is its VDV scaled by the fourth-root time rule,
+    ``VDV_T (300 s / T)^(1/4)`` (thesis ch. 7.2: "adjusted to give the equivalent value
+    for a five minutes drive"; ISO 2631-1's t^(1/4) dependence, thesis ch. 2.1.3).
+    """
     a2 = aw * aw
     rms = float(np.sqrt(np.mean(a2)))
     t = aw.size / fs
-    vdv5 = float((np.dot(a2, a2) / fs) ** 0.25 * (300.0 / t) ** 0.25)  # aw**4 is slow
+    vdv5 = float((np.sum(a2 * a2) / fs) ** 0.25 * (300.0 / t) ** 0.25)
     return rms, vdv5, float(np.max(np.abs(aw)) / rms)
 
 
-class DofProblem:
-    """One DOF of one condition: sources, targets, and the record for given shares."""
+class _Realisation:
+    """One record's source groups at one DOF, with what the fast search needs."""
 
-    def __init__(self, sources: synth.SourceSet, d: int, target: tuple[float, float, float],
-                 cond: Condition):
+    def __init__(self, sources: synth.SourceSet, d: int):
         self.fs = sources.sample_rate
         self.dof = synth.DOF_NAMES[d]
         self.raw = {g: getattr(sources, g)[d] for g in GROUPS}
         self.w = sources.patches
-        self.target = target
+        n = self.w.size
+        f = np.fft.rfftfreq(n, 1.0 / self.fs)
+        omega = 2.0 * np.pi * np.maximum(f, 1e-9)
+        self.to_vel = np.where(f > 0.3, 1.0 / (1j * omega), 0.0)
+        self.to_disp = np.where(f > 0.3, -1.0 / omega**2, 0.0)
         # band-limited (unweighted) and weighted groups, scaled to unit weighted RMS; the
         # weighted ones serve the fast approximate search: the envelopes vary slowly
         # (patches of seconds) against the content (0.5-40 Hz), so weighting and
@@ -138,17 +173,6 @@ class DofProblem:
         self.fast: dict[str, np.ndarray] = {}
         # mean squares per unit weighted RMS: unweighted, displacement, velocity
         self.ms: dict[str, dict[str, float]] = {"u": {}, "d": {}, "v": {}}
-        n = self.w.size
-        f = np.fft.rfftfreq(n, 1.0 / self.fs)
-        omega = 2.0 * np.pi * np.maximum(f, 1e-9)
-        self.to_vel = np.where(f > 0.3, 1.0 / (1j * omega), 0.0)
-        self.to_disp = np.where(f > 0.3, -1.0 / omega**2, 0.0)
-        self.disp_limit = float(DISPLACEMENT_LIMIT[d])
-        self.vel_limit = float(VELOCITY_LIMIT[d])
-        self.accel_limit = float(ACCEL_LIMIT[d])
-        self.band_dominance = (self.dof in ("roll", "pitch") and cond.speed > 0.0
-                               and not cond.separation_running and target[2] < 6.0)
-        self.visible = _visible_lines(cond) if self.dof == "z" else []
         self.psd: dict[str, np.ndarray] = {}
         for g, x in self.raw.items():
             if np.any(x):
@@ -162,12 +186,40 @@ class DofProblem:
                 for k, sig in (("u", xb), ("d", np.fft.irfft(xs * self.to_disp, n)),
                                ("v", np.fft.irfft(xs * self.to_vel, n))):
                     self.ms[k][g] = float(np.mean(sig * sig)) / self.norm[g] ** 2
+
+    def record(self, lv: DofLevels) -> tuple[np.ndarray, np.ndarray]:
+        """The DOF's record as the generator makes it, and its weighted version."""
+        xb = synth.combine(self.raw, self.w, lv, self.fs, self.dof)
+        return xb, _weight(xb, self.fs, self.dof)
+
+
+class DofProblem:
+    """One DOF of one condition: the ensemble's sources, the targets, and the records
+    for given shares."""
+
+    def __init__(self, ensemble: list[synth.SourceSet], d: int,
+                 target: tuple[float, float, float], cond: Condition):
+        self.records = [_Realisation(sources, d) for sources in ensemble]
+        first = self.records[0]
+        self.fs = first.fs
+        self.dof = first.dof
+        self.norm = first.norm
+        self.target = target
+        self.disp_limit = float(DISPLACEMENT_LIMIT[d])
+        self.vel_limit = float(VELOCITY_LIMIT[d])
+        self.accel_limit = ACCEL_LIMIT_OF.get(cond.numeral, {}).get(self.dof,
+                                                                  float(ACCEL_LIMIT[d]))
+        self.band_dominance = (self.dof in ("roll", "pitch") and cond.speed > 0.0
+                               and not cond.separation_running and target[2] < 6.0)
+        self.visible = _visible_lines(cond) if self.dof == "z" else []
         self.present = [g for g in GROUPS if g in self.norm]
         # every running source keeps a little of the DOF's unweighted power (so its line
         # or band stays visible in the spectrum): the floor of its weighted share is
         # scaled by how strongly the weighting suppresses it
-        u_min = min(self.ms["u"][g] for g in self.present)
-        self.min_share = np.array([MIN_SHARE * u_min / self.ms["u"][g] for g in self.present])
+        u_min = min(first.ms["u"][g] for g in self.present)
+        self.min_share = np.array([MIN_SHARE * u_min / first.ms["u"][g] for g in self.present])
+        # the weighted record's peak limit: at the crest factor wanted (refined in levels())
+        self.peak = float(target[2]) if "shocks" in self.present else 0.0
         self.exact = True
 
     def unpack(self, z: np.ndarray) -> tuple[dict[str, float], float, float]:
@@ -184,26 +236,43 @@ class DofProblem:
                  for g in GROUPS}
         return DofLevels(principal=gains["principal"], lines=gains["lines"],
                          random=gains["random"], floor=gains["floor"], shocks=gains["shocks"],
-                         line_contrast=dl, random_contrast=dr)
+                         line_contrast=dl, random_contrast=dr, peak=self.peak)
 
     def levels(self, z: np.ndarray) -> DofLevels:
-        """The DOF levels for ``z``, scaled so that the weighted RMS is the target's."""
-        lv = self._unscaled(z)
-        _x, aw = self.record(lv)
-        scale = self.target[0] / float(np.sqrt(np.mean(aw * aw)))
+        """The DOF levels for ``z``: the peak limit set so that the ensemble's crest
+        factors centre on the target's, the gains so that their weighted RMS does."""
+        return self.finish(self._unscaled(z))
+
+    def finish(self, lv: DofLevels) -> DofLevels:
+        """``lv`` with the peak limit and the overall gain set on the ensemble (the
+        shares of the groups and the contrasts kept)."""
+        for _ in range(PEAK_REFINEMENTS if self.peak > 0.0 else 0):
+            crest = [_metrics(self.records[k].record(lv)[1], self.fs)[2]
+                     for k in range(len(self.records))]
+            # the records that meet a bump at the motion's crest reach the limit, the
+            # others stay below it: centre the range of the ensemble on the target
+            lv = dataclasses.replace(
+                lv, peak=lv.peak * self.target[2] / float(np.sqrt(min(crest) * max(crest))))
+        rms = [_metrics(r.record(lv)[1], r.fs)[0] for r in self.records]
+        scale = self.target[0] / float(np.exp(np.mean(np.log(rms))))
         return dataclasses.replace(lv, principal=lv.principal * scale, lines=lv.lines * scale,
                                    random=lv.random * scale, floor=lv.floor * scale,
                                    shocks=lv.shocks * scale)
 
-    def record(self, lv: DofLevels) -> tuple[np.ndarray, np.ndarray]:
-        """The DOF's record as the generator makes it, and its weighted version."""
-        xb = synth.combine(self.raw, self.w, lv, self.fs)
-        return xb, _weight(xb, self.fs, self.dof)
+    def errors_of(self, lv: DofLevels) -> np.ndarray:
+        """Log errors of RMS, 5-minute VDV and crest of every record for the levels
+        ``lv``, ``(n_records, 3)``."""
+        out = []
+        for r in self.records:
+            rms, vdv5, crest = _metrics(r.record(lv)[1], r.fs)
+            out.append([rms / self.target[0], vdv5 / self.target[1], crest / self.target[2]])
+        return np.log(np.array(out))
 
-    def spectral_excess(self, psd: np.ndarray) -> float:
+    def spectral_excess(self, psd: np.ndarray | None, f: np.ndarray) -> float:
         """Log shortfall of the record's spectrum against the thesis' spectra (0 when met)."""
-        f = self.psd_f
         excess = 0.0
+        if psd is None:
+            return excess
         if self.band_dominance:
             low = float(psd[(f > 0.5) & (f < 2.5)].sum())
             high = float(psd[(f > 2.5) & (f < 40.0)].sum())
@@ -215,44 +284,62 @@ class DofProblem:
                 excess = max(excess, float(np.log(ratio * ref / max(peak, 1e-300))))
         return excess
 
-    def evaluate(self, z: np.ndarray) -> tuple[float, float, float, float]:
-        """Log errors of the 5-minute VDV and the crest factor, the log of the
-        unweighted-to-weighted mean-square ratio, and the largest log excess of the
-        displacement, velocity and acceleration peaks over their limits and of the
-        spectral requirements (0 when all are met), for the target weighted RMS."""
+    def _evaluate_one(
+        self, r: _Realisation, z: np.ndarray
+    ) -> tuple[float, float, float, float, tuple[float, float, float], float]:
+        """Weighted RMS, 5-minute VDV and crest of one record for ``z`` (before the
+        gains' scaling), the log of its unweighted-to-weighted mean-square ratio, its
+        displacement, velocity and acceleration peaks (before the scaling) and the log
+        shortfall of its spectrum against the spectral requirements."""
         if self.exact:
-            x, aw = self.record(self._unscaled(z))
+            x, aw = r.record(self._unscaled(z))
             xs = np.fft.rfft(x)
-            disp = np.fft.irfft(xs * self.to_disp, x.size)
-            vel = np.fft.irfft(xs * self.to_vel, x.size)
-            psd = _psd(x, self.fs)[1]
-        else:
-            # groups nearly uncorrelated, envelopes of unit mean square: mean squares add;
-            # peaks of displacement and velocity estimated as PEAK_FACTOR x their RMS
-            shares, dl, dr = self.unpack(z)
-            aw = np.zeros_like(self.w)
-            env_l = synth.patch_envelope(self.w, dl)
-            env_r = synth.patch_envelope(self.w, dr)
-            for g in self.present:
-                aw = aw + np.sqrt(shares[g]) * self._env(g, env_l, env_r) * self.fast[g]
-            ms = {k: sum(shares[g] * self.ms[k][g] for g in self.present) for k in self.ms}
-            psd = sum(shares[g] * self.psd[g] for g in self.present)
-        rms, vdv5, crest = _metrics(aw, self.fs)
-        scale = self.target[0] / rms
-        if self.exact:
+            disp = np.fft.irfft(xs * r.to_disp, x.size)
+            vel = np.fft.irfft(xs * r.to_vel, x.size)
+            psd = _psd(x, r.fs)[1] if self.band_dominance or self.visible else None
+            rms, vdv5, crest = _metrics(aw, r.fs)
             ratio = float(np.log(np.mean(x * x) / (rms * rms)))
             peaks = (float(np.abs(disp).max()), float(np.abs(vel).max()),
                      float(np.abs(x).max()))
         else:
+            # groups nearly uncorrelated, envelopes of unit mean square: mean squares add;
+            # peaks of displacement and velocity estimated as PEAK_FACTOR x their RMS
+            shares, dl, dr = self.unpack(z)
+            aw = np.zeros_like(r.w)
+            env_l = synth.patch_envelope(r.w, dl)
+            env_r = synth.patch_envelope(r.w, dr)
+            for g in self.present:
+                aw = aw + np.sqrt(shares[g]) * self._env(g, env_l, env_r) * r.fast[g]
+            ms = {k: sum(shares[g] * r.ms[k][g] for g in self.present) for k in r.ms}
+            psd = sum(shares[g] * r.psd[g] for g in self.present)
+            if self.peak > 0.0:
+                # the peak limit, approximated by clipping
+                limit = self.peak * float(np.sqrt(np.mean(aw * aw)))
+                aw = np.clip(aw, -limit, limit)
+            rms, vdv5, crest = _metrics(aw, r.fs)
             ratio = float(np.log(ms["u"] / (rms * rms)))
             peaks = (PEAK_FACTOR * np.sqrt(ms["d"]), PEAK_FACTOR * np.sqrt(ms["v"]),
                      crest * np.sqrt(ms["u"]))
-        excess = max(0.0, float(np.log(scale * peaks[0] / self.disp_limit)),
-                     float(np.log(scale * peaks[1] / self.vel_limit)),
-                     float(np.log(scale * peaks[2] / self.accel_limit)),
-                     self.spectral_excess(psd))
-        return (float(np.log(vdv5 * scale / self.target[1])),
-                float(np.log(crest / self.target[2])), ratio, excess)
+        return rms, vdv5, crest, ratio, peaks, self.spectral_excess(psd, r.psd_f)
+
+    def evaluate(self, z: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """Log errors of every record's weighted RMS, 5-minute VDV and crest factor,
+        ``(n_records, 3)``, for the gains scaled to the target RMS (one scale for all),
+        the largest log unweighted-to-weighted mean-square ratio, and the largest log
+        excess of the displacement, velocity and acceleration peaks over their limits and
+        of the spectral requirements (0 when all are met)."""
+        rows = [self._evaluate_one(r, z) for r in self.records]
+        scale = self.target[0] / float(np.exp(np.mean(np.log([row[0] for row in rows]))))
+        errors = np.array([[np.log(rms * scale / self.target[0]),
+                            np.log(vdv5 * scale / self.target[1]),
+                            np.log(crest / self.target[2])]
+                           for rms, vdv5, crest, _r, _p, _s in rows])
+        excess = 0.0
+        for _rms, _v, _c, _ratio, peaks, spectral in rows:
+            excess = max(excess, float(np.log(scale * peaks[0] / self.disp_limit)),
+                         float(np.log(scale * peaks[1] / self.vel_limit)),
+                         float(np.log(scale * peaks[2] / self.accel_limit)), spectral)
+        return errors, max(row[3] for row in rows), excess
 
     @staticmethod
     def _env(g: str, env_l: np.ndarray, env_r: np.ndarray) -> np.ndarray | float:
@@ -260,23 +347,23 @@ class DofProblem:
             return env_l
         return env_r if g == "random" else 1.0
 
-    def errors(self, z: np.ndarray) -> tuple[float, float]:
-        ev, ec, _ratio, _excess = self.evaluate(z)
-        return ev, ec
-
     def cost(self, z: np.ndarray) -> float:
-        ev, ec, ratio, excess = self.evaluate(z)
+        errors, ratio, excess = self.evaluate(z)
         shares, dl, dr = self.unpack(z)
+        e2 = errors * errors
         # weak preferences, only what the data need: steady sources, few shocks, and the
         # least unweighted acceleration that explains the weighted values (content the
         # weighting suppresses, e.g. lug lines at 30-40 Hz in a rotation, is not
         # constrained by the thesis' values and would load the rig and its +-2 g
-        # sensors); a steep barrier keeps displacement and velocity within the rig's
-        return (ev * ev + ec * ec + 1e-4 * (dl * dl + dr * dr)
+        # sensors); a steep barrier keeps displacement and velocity within the rig's;
+        # the records' mean and worst errors both count, so that the levels hold for
+        # any record, not for one
+        return (float(np.mean(e2)) * 3.0 + float(np.max(e2))
+                + 1e-4 * (dl * dl + dr * dr)
                 + 1e-4 * shares.get("shocks", 0.0) + UNWEIGHTED_PENALTY * ratio
                 + BARRIER * excess * excess)
 
-    def solve(self, rng: np.random.Generator, n_starts: int = 600) -> np.ndarray:
+    def solve(self, rng: np.random.Generator, n_starts: int = N_STARTS) -> np.ndarray:
         """Shares and contrasts (unconstrained vector) that best meet the targets."""
         dim = len(self.present) - 1 + 2
         starts = rng.uniform(-6.0, 4.0, (n_starts, dim))
@@ -293,17 +380,21 @@ class DofProblem:
         self.exact = False
         costs = np.array([self.cost(z) for z in starts])
         candidates = []
-        for z0 in starts[np.argsort(costs)[:8]]:
+        for z0 in starts[np.argsort(costs)[:FAST_CANDIDATES]]:
             res = minimize(self.cost, z0, method="Nelder-Mead",
-                           options={"maxiter": 600, "xatol": 1e-4, "fatol": 1e-9})
+                           options={"maxiter": 500, "xatol": 1e-4, "fatol": 1e-9})
             candidates.append((float(res.fun), res.x))
         candidates.sort(key=lambda item: item[0])
-        # polish the best few on the exact record (modulation before weighting)
+        # polish the best few on the exact records (modulation before weighting, peak limit)
         self.exact = True
         best_z, best_c = candidates[0][1], np.inf
-        for _c, z0 in candidates[:3]:
+        for _c, z0 in candidates[:POLISHED if POLISH_ITERATIONS > 0 else 1]:
+            if POLISH_ITERATIONS == 0:
+                best_z, best_c = z0, self.cost(z0)
+                break
             res = minimize(self.cost, z0, method="Nelder-Mead",
-                           options={"maxiter": 200, "xatol": 1e-4, "fatol": 1e-9})
+                           options={"maxiter": POLISH_ITERATIONS, "xatol": 1e-4,
+                                    "fatol": 1e-9})
             if res.fun < best_c:
                 best_z, best_c = res.x, float(res.fun)
             if best_c < 1e-4:
@@ -314,7 +405,8 @@ class DofProblem:
 def _psd(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
     from scipy.signal import welch
 
-    f, p = welch(x, fs, nperseg=8192)
+    # the resolution of 8192 points at the rig's 800 Hz, whatever the rate
+    f, p = welch(x, fs, nperseg=int(round(8192 * fs / 800.0)))
     return np.asarray(f), np.asarray(p)
 
 
@@ -332,18 +424,30 @@ def _visible_lines(cond: Condition) -> list[tuple[float, float, float]]:
     return [(f0, hw, r) for f0, hw, r in out if f0 < 20.0]
 
 
-def calibrate(numerals: list[str], seed: int = 1) -> dict[str, tuple[DofLevels, ...]]:
+def _ensemble(numeral: str) -> list[synth.SourceSet]:
+    """The sources of the calibration records of condition ``numeral`` (ENSEMBLE)."""
+    return [synth.physical_sources(numeral, duration=t, seed=seed, sample_rate=synth.DEFAULT_RATE)
+            for t, seed in ENSEMBLE]
+
+
+def calibrate(numerals: list[str], seed: int = 1,
+              dofs: tuple[str, ...] = synth.DOF_NAMES) -> dict[str, tuple[DofLevels, ...]]:
+    """Levels of ``numerals`` searched anew for the DOFs ``dofs`` (the stored levels kept
+    for the others)."""
     rng = np.random.default_rng(seed)
     table: dict[str, tuple[DofLevels, ...]] = {}
     for c in numerals:
         cond = synth.condition(c)
-        sources = synth.physical_sources(c)
+        ensemble = _ensemble(c)
         rows = []
         for d in range(6):
+            if synth.DOF_NAMES[d] not in dofs:
+                rows.append(synth.levels_for(c)[d])
+                continue
             target = tuple(TARGETS[c][k][d] for k in range(3))
-            prob = DofProblem(sources, d, target, cond)  # type: ignore[arg-type]
+            prob = DofProblem(ensemble, d, target, cond)  # type: ignore[arg-type]
             # the fast search's approximation can mislead the polish into a poor local
-            # minimum: restart from fresh points until the exact record meets the targets
+            # minimum: restart from fresh points until the exact records meet the targets
             best: tuple[float, np.ndarray] | None = None
             for _attempt in range(RESTARTS):
                 z = prob.solve(rng)
@@ -351,23 +455,47 @@ def calibrate(numerals: list[str], seed: int = 1) -> dict[str, tuple[DofLevels, 
                 cost = prob.cost(z)
                 if best is None or cost < best[0]:
                     best = (cost, z)
-                ev, ec, _ratio, excess = prob.evaluate(best[1])
-                if max(abs(ev), abs(ec)) < GOOD_ENOUGH and excess < 0.01:
+                errors, _ratio, excess = prob.evaluate(best[1])
+                if float(np.max(np.abs(errors))) < GOOD_ENOUGH and excess < 0.01:
                     break
             assert best is not None
-            z = best[1]
-            ev, ec, _ratio, excess = prob.evaluate(z)
-            print(f"{c:>5} {prob.dof:<5} VDV {100 * np.expm1(ev):+6.2f} %  crest "
-                  f"{100 * np.expm1(ec):+6.2f} %  limits/spectra excess "
-                  f"{100 * np.expm1(excess):.2f} %", flush=True)
-            rows.append(prob.levels(z))
+            lv = prob.levels(best[1])
+            worst = np.max(np.abs(np.expm1(prob.errors_of(lv))), axis=0)
+            _errors, _ratio, excess = prob.evaluate(best[1])
+            print(f"{c:>5} {prob.dof:<5} worst of the ensemble: RMS {100 * worst[0]:5.2f} %  "
+                  f"VDV {100 * worst[1]:5.2f} %  crest {100 * worst[2]:5.2f} %  "
+                  f"limits/spectra excess {100 * np.expm1(excess):.2f} %", flush=True)
+            rows.append(lv)
+        table[c] = tuple(rows)
+    return table
+
+
+def refine(numerals: list[str]) -> dict[str, tuple[DofLevels, ...]]:
+    """The stored levels of ``numerals`` with only their peak limits and overall gains
+    set anew on the ensemble (after a change of the generator that moves the records'
+    peaks and levels but not the balance of their sources)."""
+    table: dict[str, tuple[DofLevels, ...]] = {}
+    for c in numerals:
+        cond = synth.condition(c)
+        ensemble = _ensemble(c)
+        rows = []
+        for d in range(6):
+            target = tuple(TARGETS[c][k][d] for k in range(3))
+            prob = DofProblem(ensemble, d, target, cond)  # type: ignore[arg-type]
+            stored = synth.levels_for(c)[d]
+            lv = prob.finish(dataclasses.replace(stored, peak=stored.peak or prob.peak))
+            worst = np.max(np.abs(np.expm1(prob.errors_of(lv))), axis=0)
+            print(f"{c:>5} {prob.dof:<5} worst of the ensemble: RMS {100 * worst[0]:5.2f} %  "
+                  f"VDV {100 * worst[1]:5.2f} %  crest {100 * worst[2]:5.2f} %", flush=True)
+            rows.append(lv)
         table[c] = tuple(rows)
     return table
 
 
 def format_table(table: dict[str, tuple[DofLevels, ...]]) -> str:
     lines = [
-        "# DofLevels(principal, lines, random, floor, shocks, line_contrast, random_contrast)",
+        "# DofLevels(principal, lines, random, floor, shocks, line_contrast, random_contrast,",
+        "#           peak)",
         "CALIBRATION: dict[str, tuple[DofLevels, ...]] = {",
     ]
     for c, rows in table.items():
@@ -400,26 +528,49 @@ def write_table(table: dict[str, tuple[DofLevels, ...]]) -> None:
     print(f"wrote {path}")
 
 
-def check(numerals: list[str]) -> float:
-    """Print achieved vs thesis values; return the worst relative error."""
+def check(numerals: list[str], records: list[tuple[float, int]] | None = None,
+          verbose: bool = False, rate: float = synth.DEFAULT_RATE) -> float:
+    """Print, per condition and record (duration s, seed), the worst deviation of the
+    RMS, 5-minute VDV and crest factor of the DOFs from the thesis (the DOF's values
+    too with ``verbose``); return the worst relative deviation of all."""
     import importlib
 
     import shakerlab.synth_conditions
 
     importlib.reload(shakerlab.synth_conditions)
     importlib.reload(synth)
+    records = records or [(synth.DEFAULT_DURATION, synth.DEFAULT_SEED)]
     worst = 0.0
-    print(f"{'cond':>5} {'dof':<5} {'RMS':>8} {'thesis':>8} {'VDV5':>8} {'thesis':>8} "
-          f"{'crest':>6} {'thesis':>6}")
+    # per record: the worst deviation of each quantity over the conditions, and where
+    summary: dict[tuple[float, int], list[tuple[float, str]]] = {
+        r: [(0.0, "")] * 3 for r in records}
+    print(f"{'cond':>5} {'length s':>8} {'seed':>5}   worst deviation from the thesis, "
+          f"RMS / VDV 5 min / crest (DOF)")
     for c in numerals:
-        data = synth.synthesize_array(c)
-        for d, dof in enumerate(synth.DOF_NAMES):
-            rms, vdv5, crest = _metrics(_weight(data[:, d], synth.DEFAULT_RATE, dof),
-                                        synth.DEFAULT_RATE)
-            t = [TARGETS[c][k][d] for k in range(3)]
-            worst = max(worst, abs(rms / t[0] - 1), abs(vdv5 / t[1] - 1), abs(crest / t[2] - 1))
-            print(f"{c:>5} {dof:<5} {rms:8.4f} {t[0]:8.4f} {vdv5:8.4f} {t[1]:8.4f} "
-                  f"{crest:6.3f} {t[2]:6.3f}")
+        for duration, seed in records:
+            data = synth.synthesize_array(c, duration=duration, seed=seed, sample_rate=rate)
+            dev = np.zeros((6, 3))
+            for d, dof in enumerate(synth.DOF_NAMES):
+                values = _metrics(_weight(data[:, d], rate, dof), rate)
+                dev[d] = [values[k] / TARGETS[c][k][d] - 1.0 for k in range(3)]
+                if verbose:
+                    print(f"{'':>21}{dof:<6}" + "  ".join(
+                        f"{values[k]:8.4f} ({TARGETS[c][k][d]:.4f})" for k in range(3)))
+            cells = []
+            for k in range(3):
+                d = int(np.argmax(np.abs(dev[:, k])))
+                cells.append(f"{100 * dev[d, k]:+6.1f} % ({synth.DOF_NAMES[d]})")
+                if abs(dev[d, k]) > abs(summary[(duration, seed)][k][0]):
+                    summary[(duration, seed)][k] = (float(dev[d, k]),
+                                                    f"{c} {synth.DOF_NAMES[d]}")
+            worst = max(worst, float(np.max(np.abs(dev))))
+            print(f"{c:>5} {duration:8.2f} {seed:5d}   " + "  ".join(cells), flush=True)
+    if len(numerals) > 1:
+        print(f"\n{'length s':>8} {'seed':>5}   worst over {' '.join(numerals)}: "
+              "RMS / VDV 5 min / crest (condition DOF)")
+        for (duration, seed), cells3 in summary.items():
+            print(f"{duration:8.2f} {seed:5d}   " + "  ".join(
+                f"{100 * v:+6.1f} % ({where:<11})" for v, where in cells3))
     print(f"worst relative deviation: {100 * worst:.2f} %")
     return worst
 
@@ -436,16 +587,42 @@ def write_bundled() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    global POLISH_ITERATIONS, RESTARTS
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--conditions", nargs="*", default=list(TARGETS))
     parser.add_argument("--write", action="store_true", help="store the table")
     parser.add_argument("--check", action="store_true", help="only compare with the thesis")
+    parser.add_argument("--durations", type=float, nargs="*", default=None,
+                        help="with --check: record lengths, s (default: the default record)")
+    parser.add_argument("--seeds", type=int, nargs="*", default=[1, 2, 3],
+                        help="with --check --durations: seeds (default 1 2 3)")
+    parser.add_argument("--verbose", action="store_true", help="with --check: every DOF")
+    parser.add_argument("--rate", type=float, default=synth.DEFAULT_RATE, metavar="HZ",
+                        help="with --check: sample rate of the records (default 800)")
+    parser.add_argument("--polish", type=int, default=POLISH_ITERATIONS, metavar="N",
+                        help="iterations of the polish on the exact records per candidate "
+                        f"(default {POLISH_ITERATIONS}; 0: none, the fast search's result)")
+    parser.add_argument("--restarts", type=int, default=RESTARTS, metavar="N",
+                        help=f"searches per DOF at most (default {RESTARTS})")
+    parser.add_argument("--dofs", nargs="*", default=list(synth.DOF_NAMES),
+                        choices=synth.DOF_NAMES,
+                        help="calibrate only these DOFs (the stored levels kept for the rest)")
+    parser.add_argument("--accel-limit", type=float, nargs=6, default=None,
+                        metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+                        help="peak unweighted acceleration per DOF, m/s^2 and rad/s^2 "
+                        f"(default {' '.join(f'{v:g}' for v in ACCEL_LIMIT)})")
+    parser.add_argument("--refine", action="store_true",
+                        help="keep the stored shares and contrasts, set only the peak limits "
+                        "and overall gains anew")
     parser.add_argument("--save", metavar="JSON", help="also save the levels found as JSON")
     parser.add_argument("--merge", metavar="JSON", nargs="+",
                         help="store the levels of earlier --save runs (no calibration)")
     parser.add_argument("--write-bundled", action="store_true",
                         help="regenerate shakerlab/data/targets/{IX,XIV,XVIII}.rsp")
     args = parser.parse_args(argv)
+    POLISH_ITERATIONS, RESTARTS = max(0, args.polish), max(1, args.restarts)
+    if args.accel_limit is not None:
+        ACCEL_LIMIT[:] = args.accel_limit
     if args.write_bundled:
         write_bundled()
         return 0
@@ -457,7 +634,8 @@ def main(argv: list[str] | None = None) -> int:
         write_table(table)
         return 0 if check(list(table)) < 0.10 else 1
     if not args.check:
-        table = calibrate(args.conditions)
+        table = (refine(args.conditions) if args.refine
+                 else calibrate(args.conditions, dofs=tuple(args.dofs)))
         print(format_table(table))
         if args.save:
             Path(args.save).write_text(json.dumps(
@@ -466,7 +644,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.write:
             write_table(table)
     if args.check or args.write:
-        worst = check(args.conditions)
+        records = [(synth.DEFAULT_DURATION, synth.DEFAULT_SEED)]
+        if args.durations:
+            records = [(t, seed) for t in args.durations for seed in args.seeds]
+        worst = check(args.conditions, records, args.verbose, args.rate)
         return 0 if worst < 0.10 else 1
     return 0
 

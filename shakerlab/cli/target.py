@@ -6,7 +6,11 @@ accelerations of a combine harvester (channels ``x y z roll pitch yaw`` in m/s^2
 rad/s^2), or with ``--rig`` the rig's accelerometer channels (m/s^2), in the format of
 OUT's suffix (RPC III ``.rsp``/``.drv``/``.tim``, ``.csv``, ``.h5``, ``.mat``). RPC III
 files are FLOATING_POINT unless ``--data-type SHORT_INTEGER``. It prints the weighted
-RMS, 5-minute VDV and crest factor per DOF; ``--json PATH`` (``-`` = stdout) writes::
+RMS, 5-minute VDV (the record's VDV scaled by the fourth-root time rule,
+``VDV_T (300 s / T)^(1/4)``, as the thesis adjusts its VDVs to five minutes) and crest
+factor per DOF; the calibrated conditions hold thesis Tables 3.2 and 7.2 within 10 % for
+any ``--duration`` from 60 s to 600 s (tested at 60, 300 and 600 s with seeds 1-3).
+``--json PATH`` (``-`` = stdout) writes::
 
     {"file": "IX.rsp", "condition": "IX", "description": "...", "calibrated": true,
      "parent": "IX", "seed": 2009, "sample_rate": 800.0, "n_samples": 65536,
@@ -44,7 +48,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     synth.add_argument("--condition", required=True, metavar="NUMERAL",
                        help="Table 3.1 condition: I ... XVIII")
     synth.add_argument("--duration", type=float, default=None, metavar="S",
-                       help="record length, s (default 81.92)")
+                       help="record length, s, >= 10 (default 81.92; the thesis' comfort "
+                       "values hold from 60 to 600)")
     synth.add_argument("--seed", type=int, default=None, help="random seed (default 2009)")
     synth.add_argument("--rate", type=float, default=None, metavar="HZ",
                        help="sample rate, Hz, >= 100 (default 800)")
