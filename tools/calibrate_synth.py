@@ -311,7 +311,7 @@ class DofProblem:
             for g in self.present:
                 aw = aw + np.sqrt(shares[g]) * self._env(g, env_l, env_r) * r.fast[g]
             ms = {k: sum(shares[g] * r.ms[k][g] for g in self.present) for k in r.ms}
-            psd = sum(shares[g] * r.psd[g] for g in self.present)
+            psd = np.sum([shares[g] * r.psd[g] for g in self.present], axis=0)
             if self.peak > 0.0:
                 # the peak limit, approximated by clipping
                 limit = self.peak * float(np.sqrt(np.mean(aw * aw)))
@@ -430,6 +430,15 @@ def _ensemble(numeral: str) -> list[synth.SourceSet]:
             for t, seed in ENSEMBLE]
 
 
+def _print_worst(c: str, prob: DofProblem, lv: DofLevels, excess: float | None = None) -> None:
+    """Print the worst deviation of the ensemble's records from the targets for ``lv``
+    (and the log excess over the limits and spectral requirements, if given)."""
+    worst = np.max(np.abs(np.expm1(prob.errors_of(lv))), axis=0)
+    extra = "" if excess is None else f"  limits/spectra excess {100 * np.expm1(excess):.2f} %"
+    print(f"{c:>5} {prob.dof:<5} worst of the ensemble: RMS {100 * worst[0]:5.2f} %  "
+          f"VDV {100 * worst[1]:5.2f} %  crest {100 * worst[2]:5.2f} %{extra}", flush=True)
+
+
 def calibrate(numerals: list[str], seed: int = 1,
               dofs: tuple[str, ...] = synth.DOF_NAMES) -> dict[str, tuple[DofLevels, ...]]:
     """Levels of ``numerals`` searched anew for the DOFs ``dofs`` (the stored levels kept
@@ -460,11 +469,7 @@ def calibrate(numerals: list[str], seed: int = 1,
                     break
             assert best is not None
             lv = prob.levels(best[1])
-            worst = np.max(np.abs(np.expm1(prob.errors_of(lv))), axis=0)
-            _errors, _ratio, excess = prob.evaluate(best[1])
-            print(f"{c:>5} {prob.dof:<5} worst of the ensemble: RMS {100 * worst[0]:5.2f} %  "
-                  f"VDV {100 * worst[1]:5.2f} %  crest {100 * worst[2]:5.2f} %  "
-                  f"limits/spectra excess {100 * np.expm1(excess):.2f} %", flush=True)
+            _print_worst(c, prob, lv, prob.evaluate(best[1])[2])
             rows.append(lv)
         table[c] = tuple(rows)
     return table
@@ -484,9 +489,7 @@ def refine(numerals: list[str]) -> dict[str, tuple[DofLevels, ...]]:
             prob = DofProblem(ensemble, d, target, cond)  # type: ignore[arg-type]
             stored = synth.levels_for(c)[d]
             lv = prob.finish(dataclasses.replace(stored, peak=stored.peak or prob.peak))
-            worst = np.max(np.abs(np.expm1(prob.errors_of(lv))), axis=0)
-            print(f"{c:>5} {prob.dof:<5} worst of the ensemble: RMS {100 * worst[0]:5.2f} %  "
-                  f"VDV {100 * worst[1]:5.2f} %  crest {100 * worst[2]:5.2f} %", flush=True)
+            _print_worst(c, prob, lv)
             rows.append(lv)
         table[c] = tuple(rows)
     return table
