@@ -172,8 +172,11 @@ ROUGH_PATCH = {"field": 4.0, "unpaved": 6.0, "paved": 15.0}
 ROUGH_PATCH_TIME = 2.5
 ROUGH_FRACTION = {"none": 0.4, "field": 0.4, "unpaved": 0.3, "paved": 0.4}
 PATCH_TRANSITION = 0.5  # s
-# shocks per metre travelled (stones, ruts, potholes, joints); per second stationary
-SHOCK_DENSITY = {"field": 0.08, "unpaved": 0.05, "paved": 0.02}
+# shocks per metre travelled (stones, ruts, potholes, joints); per second stationary.
+# An unpaved farm track is as rutted and stony as the field it leads to (0.08/m, 0.24
+# bumps/s at 11 km/h): the bumps that lift the machine on its tyres and work the
+# cab's suspension into its end stops in transport (thesis ch. 7.2)
+SHOCK_DENSITY = {"field": 0.08, "unpaved": 0.08, "paved": 0.02}
 STATIONARY_SHOCK_RATE = 0.1
 # structural mode each DOF's shocks ring through (Hz), besides the DOF's tyre mode
 SHOCK_MODE = {"x": 6.0, "y": 3.0, "z": 7.0, "roll": 3.5, "pitch": 5.0, "yaw": 4.0}
