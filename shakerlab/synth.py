@@ -174,9 +174,10 @@ ROUGH_FRACTION = {"none": 0.4, "field": 0.4, "unpaved": 0.3, "paved": 0.4}
 PATCH_TRANSITION = 0.5  # s
 # shocks per metre travelled (stones, ruts, potholes, joints); per second stationary.
 # An unpaved farm track is as rutted and stony as the field it leads to (0.08/m, 0.24
-# bumps/s at 11 km/h): the bumps that lift the machine on its tyres and work the
-# cab's suspension into its end stops in transport (thesis ch. 7.2)
-SHOCK_DENSITY = {"field": 0.08, "unpaved": 0.08, "paved": 0.02}
+# bumps/s at 11 km/h); a rural paved road has a joint, patch or pothole every 20 m
+# (0.05/m, 0.39 bumps/s at 28 km/h): the bumps that lift the machine on its tyres and
+# work the cab's suspension into its end stops in transport (thesis ch. 7.2)
+SHOCK_DENSITY = {"field": 0.08, "unpaved": 0.08, "paved": 0.05}
 STATIONARY_SHOCK_RATE = 0.1
 # structural mode each DOF's shocks ring through (Hz), besides the DOF's tyre mode
 SHOCK_MODE = {"x": 6.0, "y": 3.0, "z": 7.0, "roll": 3.5, "pitch": 5.0, "yaw": 4.0}
