@@ -184,6 +184,14 @@ class Operation:
     doc: str = ""
 
 
+
+def is_message_id(value: object) -> bool:
+    """A request id a client may send: absent, an integer JSON carries exactly (|id| < 2^53),
+    or a string of at most :data:`MAX_ID_LENGTH` characters (the rig server's and the
+    console's rule)."""
+    return (value is None or (isinstance(value, int) and not isinstance(value, bool) and abs(value) < 2**53)
+            or (isinstance(value, str) and len(value) <= MAX_ID_LENGTH))
+
 def _op(name: str, doc: str, *, lease: bool = False, arrays: int = 0, columns: int | None = None,
         **args: Field) -> Operation:
     return Operation(name, args, arrays, columns, lease, doc)
@@ -300,8 +308,7 @@ def decode_request(frames: Sequence[bytes]) -> Request:
     """
     header = _decode_header(frames)
     rid = header.get("id")
-    if not (rid is None or (isinstance(rid, int) and not isinstance(rid, bool) and abs(rid) < 2**53)
-            or (isinstance(rid, str) and len(rid) <= MAX_ID_LENGTH)):
+    if not is_message_id(rid):
         raise ProtocolError(f"request id must be an integer or a string of at most {MAX_ID_LENGTH} characters")
     try:
         _check_version(header)

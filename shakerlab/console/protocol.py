@@ -43,11 +43,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from shakerlab.drivers.protocol import MAX_ID_LENGTH, is_message_id
 from shakerlab.errors import ShakerlabError
 
 #: a message larger than this (bytes of UTF-8 JSON) is refused (the server also caps frames)
 MAX_MESSAGE_BYTES = 16 * 1024
-MAX_ID_LENGTH = 64
 MAX_NAME_LENGTH = 240
 
 
@@ -162,8 +162,7 @@ def decode(raw: str | bytes) -> Message:
     if not isinstance(data, dict):
         raise ConsoleProtocolError(f"message must be a JSON object, got {_kind(data)}")
     mid = data.get("id")
-    if not (mid is None or (isinstance(mid, int) and not isinstance(mid, bool) and abs(mid) < 2**53)
-            or (isinstance(mid, str) and len(mid) <= MAX_ID_LENGTH)):
+    if not is_message_id(mid):
         raise ConsoleProtocolError(f"'id' must be an integer or a string of at most {MAX_ID_LENGTH} characters")
     try:
         extra = sorted(str(k)[:40] for k in data if k not in ("op", "id", "args"))
