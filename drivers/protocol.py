@@ -44,7 +44,7 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -192,6 +192,31 @@ def is_message_id(value: object) -> bool:
     return (value is None or (isinstance(value, int) and not isinstance(value, bool) and abs(value) < 2**53)
             or (isinstance(value, str) and len(value) <= MAX_ID_LENGTH))
 
+
+_Op = TypeVar("_Op")
+
+
+def named_operation(message: Mapping[str, Any], operations: Mapping[str, _Op], *, allowed: Sequence[str],
+                    what: str, error: type[Exception]) -> _Op:
+    """The operation a request names, after checking that it has only the ``allowed`` keys
+    and a string ``op`` that ``operations`` knows (the rig server's and the console's rule).
+
+    ``what`` names the request in the messages ("request header", "message"); ``error``
+    is the interface's exception class, raised with one line that names the key or op.
+    """
+    extra = sorted(str(k)[:40] for k in message if k not in allowed)
+    if extra:
+        raise error(f"unknown {what} keys {extra[:5]} (allowed: {', '.join(allowed)})")
+    op_name = message.get("op")
+    if not isinstance(op_name, str):
+        raise error(f"{what} needs 'op' (a string)")
+    op = operations.get(op_name)
+    if op is None:
+        shown = op_name[:40] + ("..." if len(op_name) > 40 else "")
+        raise error(f"unknown op {shown!r} (known: {', '.join(operations)})")
+    return op
+
+
 def _op(name: str, doc: str, *, lease: bool = False, arrays: int = 0, columns: int | None = None,
         **args: Field) -> Operation:
     return Operation(name, args, arrays, columns, lease, doc)
@@ -312,17 +337,8 @@ def decode_request(frames: Sequence[bytes]) -> Request:
         raise ProtocolError(f"request id must be an integer or a string of at most {MAX_ID_LENGTH} characters")
     try:
         _check_version(header)
-        allowed = {"v", "op", "id", "args", "lease", "arrays"}
-        extra = sorted(set(header) - allowed)
-        if extra:
-            raise ProtocolError(f"unknown request header keys {extra[:5]} (allowed: {sorted(allowed)})")
-        op_name = header.get("op")
-        if not isinstance(op_name, str):
-            raise ProtocolError("request header needs 'op' (a string)")
-        op = OPERATIONS.get(op_name)
-        if op is None:
-            shown = op_name[:40] + ("..." if len(op_name) > 40 else "")
-            raise ProtocolError(f"unknown op {shown!r} (known: {', '.join(OPERATIONS)})")
+        op = named_operation(header, OPERATIONS, allowed=("v", "op", "id", "args", "lease", "arrays"),
+                             what="request header", error=ProtocolError)
         args = _check_args(op, header.get("args", {}))
         lease = header.get("lease")
         if lease is not None and (not isinstance(lease, str) or not _TOKEN_RE.match(lease)):

@@ -43,7 +43,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from shakerlab.drivers.protocol import MAX_ID_LENGTH, is_message_id
+from shakerlab.drivers.protocol import MAX_ID_LENGTH, is_message_id, named_operation
 from shakerlab.errors import ShakerlabError
 
 #: a message larger than this (bytes of UTF-8 JSON) is refused (the server also caps frames)
@@ -165,15 +165,8 @@ def decode(raw: str | bytes) -> Message:
     if not is_message_id(mid):
         raise ConsoleProtocolError(f"'id' must be an integer or a string of at most {MAX_ID_LENGTH} characters")
     try:
-        extra = sorted(str(k)[:40] for k in data if k not in ("op", "id", "args"))
-        if extra:
-            raise ConsoleProtocolError(f"unknown message keys {extra[:5]} (allowed: op, id, args)")
-        op_name = data.get("op")
-        if not isinstance(op_name, str):
-            raise ConsoleProtocolError("message needs 'op' (a string)")
-        op = OPERATIONS.get(op_name)
-        if op is None:
-            raise ConsoleProtocolError(f"unknown op {op_name[:40]!r} (known: {', '.join(OPERATIONS)})")
+        op = named_operation(data, OPERATIONS, allowed=("op", "id", "args"), what="message",
+                             error=ConsoleProtocolError)
         args = data.get("args", {})
         if not isinstance(args, dict):
             raise ConsoleProtocolError(f"{op.name}: 'args' must be an object, got {_kind(args)}")
