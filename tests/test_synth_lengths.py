@@ -19,7 +19,7 @@ from scipy import integrate
 # the thesis' numbers, as transcribed once (thesis Tables 3.2 and 7.2)
 from test_synth_targets import DOFS, TABLE_3_2
 
-from shakerlab import comfort, synth
+from shakerlab import comfort, synth, synth_sources
 
 LENGTHS = (60.0, 300.0, 600.0)
 SEEDS = (1, 2, 3)
@@ -29,7 +29,7 @@ CONDITIONS = tuple(TABLE_3_2)
 METRICS = (("rms", "RMS"), ("vdv", "VDV 5 min"), ("crest", "crest"))
 # the records are made at the generator's own grid (200 Hz, the thesis' recording rate):
 # the CLI's 800 Hz record is its exact interpolation (checked below), 4x the work
-RATE = synth.GENERATION_RATE
+RATE = synth_sources.GENERATION_RATE
 
 
 def _values(data: np.ndarray, fs: float) -> np.ndarray:
@@ -92,17 +92,17 @@ def test_shock_severities_are_a_bounded_rayleigh_population():
     # Rayleigh (unit scale) saturating at the cap c where the tyre bottoms out on a
     # share p of the bumps: P(R > c) = exp(-c^2/2) = p; second moment of min(R, c) by
     # quadrature of the Rayleigh density, against the unit mean square of the severities
-    p = synth.SHOCK_SATURATION
+    p = synth_sources.SHOCK_SATURATION
     cap = np.sqrt(-2.0 * np.log(p))
     below, _ = integrate.quad(lambda r: r * r * r * np.exp(-r * r / 2.0), 0.0, cap)
     second = below + cap * cap * p
     u = (np.arange(200_000) + 0.5) / 200_000
-    sev = synth.shock_severities(u)
+    sev = synth_sources.shock_severities(u)
     assert sev.max() == pytest.approx(cap / np.sqrt(second), rel=1e-9)
     assert np.mean(sev**2) == pytest.approx(1.0, rel=1e-3)
     assert np.mean(sev == sev.max()) == pytest.approx(p, abs=1e-4)
     # the quantile function: P(severity <= s) = 1 - exp(-(s sqrt(second))^2 / 2) below the cap
-    s = synth.shock_severities(np.array([0.5]))[0] * np.sqrt(second)
+    s = synth_sources.shock_severities(np.array([0.5]))[0] * np.sqrt(second)
     assert 1.0 - np.exp(-s * s / 2.0) == pytest.approx(0.5, rel=1e-9)
 
 
@@ -112,8 +112,8 @@ def test_bounded_multisine_has_the_exact_spectrum_and_a_bounded_envelope():
     n, fs = 120_000, 200.0  # 10 minutes
     f = np.fft.rfftfreq(n, 1.0 / fs)
     # the bounce mode's spectrum: the unevenness band through a 1 Hz mode, damping 0.12
-    amplitude = synth._band(f, 0.5, 2.5) * synth._mode_response(f, 1.0, 0.12) * f
-    x = synth._bounded_multisine(np.random.default_rng(3), amplitude, n)
+    amplitude = synth_sources._band(f, 0.5, 2.5) * synth_sources._mode_response(f, 1.0, 0.12) * f
+    x = synth_sources._bounded_multisine(np.random.default_rng(3), amplitude, n)
     spectrum = np.abs(np.fft.rfft(x))
     # exactly the prescribed amplitude spectrum (up to the unit-RMS scale)
     k = np.median(spectrum[1:] / amplitude[1:])
@@ -122,7 +122,7 @@ def test_bounded_multisine_has_the_exact_spectrum_and_a_bounded_envelope():
     assert np.sqrt(np.mean(x * x)) == pytest.approx(1.0)
     # a Gaussian record of some 600 cycles reaches about 3.7 x RMS (sqrt(2 ln 600) + 0.2);
     # this one's envelope stays near the limit
-    assert np.abs(hilbert(x)).max() < 1.1 * synth.RANDOM_PEAK
+    assert np.abs(hilbert(x)).max() < 1.1 * synth_sources.RANDOM_PEAK
 
 
 def test_peak_limit_keeps_the_amplitude_spectrum_and_sets_the_weighted_peak():
@@ -131,8 +131,8 @@ def test_peak_limit_keeps_the_amplitude_spectrum_and_sets_the_weighted_peak():
     n, fs = 24_000, 200.0
     rng = np.random.default_rng(5)
     f = np.fft.rfftfreq(n, 1.0 / fs)
-    spectrum = np.fft.rfft(rng.standard_normal(n)) * synth._band_gain(f)
-    weighting = synth._weighting_response("z", f)
+    spectrum = np.fft.rfft(rng.standard_normal(n)) * synth_sources._band_gain(f)
+    weighting = synth_sources._weighting_response("z", f)
     aw = np.fft.irfft(spectrum * weighting, n)
     rms = np.sqrt(np.mean(aw * aw))
     limited = synth._peak_limited(spectrum, weighting, n, 3.0 * rms, fs=fs)

@@ -60,7 +60,7 @@ from scipy.optimize import minimize  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from shakerlab import synth  # noqa: E402
+from shakerlab import synth, synth_sources  # noqa: E402
 from shakerlab.synth_conditions import Condition, DofLevels  # noqa: E402
 
 # thesis Table 3.2 (V, VII, X, XIV, XVIII) and Table 7.2 harvesting "in" (IX), DOF order
@@ -155,7 +155,7 @@ def _metrics(aw: np.ndarray, fs: float) -> tuple[float, float, float]:
 class _Realisation:
     """One record's source groups at one DOF, with what the fast search needs."""
 
-    def __init__(self, sources: synth.SourceSet, d: int):
+    def __init__(self, sources: synth_sources.SourceSet, d: int):
         self.fs = sources.sample_rate
         self.dof = synth.DOF_NAMES[d]
         self.raw = {g: getattr(sources, g)[d] for g in GROUPS}
@@ -197,7 +197,7 @@ class DofProblem:
     """One DOF of one condition: the ensemble's sources, the targets, and the records
     for given shares."""
 
-    def __init__(self, ensemble: list[synth.SourceSet], d: int,
+    def __init__(self, ensemble: list[synth_sources.SourceSet], d: int,
                  target: tuple[float, float, float], cond: Condition):
         self.records = [_Realisation(sources, d) for sources in ensemble]
         first = self.records[0]
@@ -306,8 +306,8 @@ class DofProblem:
             # peaks of displacement and velocity estimated as PEAK_FACTOR x their RMS
             shares, dl, dr = self.unpack(z)
             aw = np.zeros_like(r.w)
-            env_l = synth.patch_envelope(r.w, dl)
-            env_r = synth.patch_envelope(r.w, dr)
+            env_l = synth_sources.patch_envelope(r.w, dl)
+            env_r = synth_sources.patch_envelope(r.w, dr)
             for g in self.present:
                 aw = aw + np.sqrt(shares[g]) * self._env(g, env_l, env_r) * r.fast[g]
             ms = {k: sum(shares[g] * r.ms[k][g] for g in self.present) for k in r.ms}
@@ -419,14 +419,14 @@ def _visible_lines(cond: Condition) -> list[tuple[float, float, float]]:
         out += [(cond.drum_rpm / 60.0, 0.3, drum), (5.1, 0.3, LINE_VISIBILITY),
                 (10.2, 0.3, LINE_VISIBILITY)]
     elif cond.speed > 0.0:
-        out += [(cond.speed / synth.FRONT_LUG_SPACING, 0.6, LINE_VISIBILITY),
-                (cond.speed / synth.REAR_LUG_SPACING, 0.8, LINE_VISIBILITY)]
+        out += [(cond.speed / synth_sources.FRONT_LUG_SPACING, 0.6, LINE_VISIBILITY),
+                (cond.speed / synth_sources.REAR_LUG_SPACING, 0.8, LINE_VISIBILITY)]
     return [(f0, hw, r) for f0, hw, r in out if f0 < 20.0]
 
 
-def _ensemble(numeral: str) -> list[synth.SourceSet]:
+def _ensemble(numeral: str) -> list[synth_sources.SourceSet]:
     """The sources of the calibration records of condition ``numeral`` (ENSEMBLE)."""
-    return [synth.physical_sources(numeral, duration=t, seed=seed, sample_rate=synth.DEFAULT_RATE)
+    return [synth_sources.physical_sources(numeral, duration=t, seed=seed, sample_rate=synth.DEFAULT_RATE)
             for t, seed in ENSEMBLE]
 
 

@@ -57,6 +57,7 @@ from shakerlab.console.jobs import (
 )
 from shakerlab.console.runs import RunsFolder
 from shakerlab.errors import ShakerlabError
+from shakerlab.units import STANDARD_GRAVITY
 
 if TYPE_CHECKING:
     from shakerlab.drivers.base import RigInterface
@@ -118,7 +119,7 @@ class ConsoleSession:
         self.live_rate = rig.sample_rate / self.decimation
         from shakerlab.sensors import dof_matrix
 
-        factors = np.array([9.80665 if c.unit == "g" else 1.0 for c in rig.response_channels])
+        factors = np.array([STANDARD_GRAVITY if c.unit == "g" else 1.0 for c in rig.response_channels])
         self._to_dof = dof_matrix(rig) * factors[None, :]
         self.n_sensors = len(rig.response_names)
         self.backend: RigInterface | None = None
