@@ -10,7 +10,7 @@ the reason for its value.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -44,7 +44,14 @@ if TYPE_CHECKING:
 
 @dataclass
 class Arrays:
-    """The compiled code's inputs (see :func:`shakerlab.simulator.integrate.run_block`)."""
+    """The compiled code's inputs (see :func:`shakerlab.simulator.integrate.run_block`).
+
+    Every array is the instance's own writable, C-contiguous float64 copy: the kernels are
+    specialised (compiled) per argument type, and dtype, layout and the readonly flag are
+    part of it. The rig file's arrays are readonly, a copy of a simulator (the supervisor's
+    digital twin is deep-copied block by block) has writable ones; taken as they came, the
+    two would need two compilations, the second in the middle of a play.
+    """
 
     P: FloatArray
     C: FloatArray
@@ -63,6 +70,12 @@ class Arrays:
     delay: int
     ticks_per_sample: int
     substeps: int
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, np.ndarray):
+                setattr(self, f.name, np.array(value, dtype=np.float64, order="C"))
 
     @property
     def integration_rate(self) -> float:
@@ -242,8 +255,7 @@ def build(rig: Rig, payload: SuspendedPayload | None, *, substeps: int = 1) -> A
     C[ig.C_AP] = cyl.piston_area
     C[ig.C_AR] = cyl.annulus_area
     C[ig.C_PNOM] = hyd.supply_pressure
-    return Arrays(P=P, C=C, base=np.ascontiguousarray(rig.base_joints, dtype=float),
-                  plat=np.ascontiguousarray(rig.platform_joints, dtype=float),
+    return Arrays(P=P, C=C, base=rig.base_joints, plat=rig.platform_joints,
                   mounts=mounts, cab_minv=cab_minv,
                   minv_body=np.linalg.inv(md.body_mass_matrix(P, rig.base_joints, rig.platform_joints)), spos=spos, sdir=sdir, sphi=sphi, cpos=cpos,
                   cdir=cdir, sensors=chain, n_state=n_state, delay=ctl.delay_samples,

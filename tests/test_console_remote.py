@@ -39,7 +39,6 @@ def _console(folder, *options: str) -> ConsoleThread:
 def test_console_on_a_rig_server_shows_its_legs_and_estops_it(tmp_path):
     from websockets.sync.client import connect
 
-    from shakerlab import io
     from shakerlab import rig as rigmod
     from shakerlab.drivers import open_backend
     from shakerlab.drivers.server import RigServer, supervised
@@ -51,14 +50,6 @@ def test_console_on_a_rig_server_shows_its_legs_and_estops_it(tmp_path):
                        realtime=True).start()
     try:
         endpoint = server.endpoint
-        # one play first: on a fresh install (no numba cache) the server's first streamed play
-        # compiles the simulator's block kernel for its types, seconds in which the GIL is
-        # held and the console's client would see a stalled play (a known first-play stall)
-        with open_backend("remote", rigmod.load(), connect=endpoint, client_name="warm-up", timeout=60.0) as warm:
-            warm.arm()
-            _hold_drive(tmp_path / "warm-up.h5")
-            warm.play(io.read(tmp_path / "warm-up.h5"))
-            warm.disarm()
         console = _console(tmp_path, "--backend", "remote", "--connect", endpoint)
         try:
             url = console.url
