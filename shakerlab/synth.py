@@ -99,7 +99,6 @@ __all__ = [
     "levels_for",
     "modulate",
     "synthesize",
-    "synthesize_array",
 ]
 DOF_UNITS: tuple[str, ...] = ("m/s^2", "m/s^2", "m/s^2", "rad/s^2", "rad/s^2", "rad/s^2")
 
@@ -288,20 +287,6 @@ def levels_for(cond: Condition | str) -> tuple[DofLevels, ...]:
     return CALIBRATION[c.parent]
 
 
-def synthesize_array(
-    cond: Condition | str,
-    *,
-    duration: float = DEFAULT_DURATION,
-    sample_rate: float = DEFAULT_RATE,
-    seed: int = DEFAULT_SEED,
-) -> FloatArray:
-    """Six-DOF cab-base accelerations of ``cond``, ``(n, 6)``: x y z (m/s^2), roll pitch yaw (rad/s^2)."""
-    c = condition(cond) if isinstance(cond, str) else cond
-    levels = levels_for(c)
-    sources = physical_sources(c, sample_rate=sample_rate, duration=duration, seed=seed)
-    return assemble(sources, levels)
-
-
 def synthesize(
     cond: Condition | str,
     *,
@@ -330,7 +315,8 @@ def synthesize(
     from shakerlab.signals import Channel, TimeHistory
 
     c = condition(cond) if isinstance(cond, str) else cond
-    data = synthesize_array(c, duration=duration, sample_rate=sample_rate, seed=seed)
+    levels = levels_for(c)
+    data = assemble(physical_sources(c, sample_rate=sample_rate, duration=duration, seed=seed), levels)
     descriptions = {
         "x": "longitudinal acceleration at the cab base",
         "y": "lateral acceleration at the cab base",

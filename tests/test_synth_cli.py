@@ -33,7 +33,7 @@ def test_bundled_target_is_current_and_matches_thesis(cond):
     assert path.stat().st_size >= 4 * 6 * 65536  # float32 samples
     # float32 samples of the current generator (regenerate with
     # `python tools/calibrate_synth.py --write-bundled` after changing synth)
-    np.testing.assert_allclose(h.data, synth.synthesize_array(cond), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(h.data, synth.synthesize(cond).data, rtol=1e-6, atol=1e-7)
     for d, name in enumerate(h.names):
         rms = comfort.effective_rms(comfort.weight(h.column(name), 800.0, WEIGHTING[name]))
         assert abs(rms / THESIS_RMS[cond][d] - 1) < 0.10, name
@@ -51,7 +51,7 @@ def test_cli_synth_dof_channels_and_json(tmp_path, capsys):
     h = io.read(out)
     assert h.names == ("x", "y", "z", "roll", "pitch", "yaw")
     np.testing.assert_allclose(
-        h.data, synth.synthesize_array("XIV", duration=20.0, sample_rate=200.0, seed=7),
+        h.data, synth.synthesize("XIV", duration=20.0, sample_rate=200.0, seed=7).data,
         rtol=1e-9, atol=1e-12,
     )
 
@@ -65,7 +65,7 @@ def test_cli_synth_rig_sensor_channels_follow_eq_3_1(tmp_path):
     h = io.read(out)
     rig = rigmod.load("leuven-hexapod")
     assert h.names == rig.response_names
-    dof = synth.synthesize_array("IX", duration=12.0)
+    dof = synth.synthesize("IX", duration=12.0).data
     pos = {c.name: c.position for c in rig.response_channels}
     if {"z1", "z2", "z3", "y1", "y2"} <= set(pos):
         # thesis eq. 3.1: roll = (z3 - z1)/L2, pitch = (z1 - z2)/L1, yaw = (y2 - y1)/L1

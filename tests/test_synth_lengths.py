@@ -48,7 +48,7 @@ def _values(data: np.ndarray, fs: float) -> np.ndarray:
 def values() -> dict[tuple[str, float, int], np.ndarray]:
     """Comfort values of every condition, length and seed (each record made once)."""
     return {
-        (c, t, s): _values(synth.synthesize_array(c, duration=t, seed=s, sample_rate=RATE), RATE)
+        (c, t, s): _values(synth.synthesize(c, duration=t, seed=s, sample_rate=RATE).data, RATE)
         for c in CONDITIONS for t in LENGTHS for s in SEEDS
     }
 
@@ -84,7 +84,7 @@ def test_the_rig_rate_record_has_the_same_comfort_values(values):
     # 800 Hz (the default) is the 200 Hz record interpolated: the same comfort values up
     # to the digital weighting filters' accuracy at 200 Hz
     for cond in ("V", "XIV"):
-        fast = _values(synth.synthesize_array(cond, duration=60.0, seed=1), synth.DEFAULT_RATE)
+        fast = _values(synth.synthesize(cond, duration=60.0, seed=1).data, synth.DEFAULT_RATE)
         np.testing.assert_allclose(fast, values[(cond, 60.0, 1)], rtol=0.02)
 
 

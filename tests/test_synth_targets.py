@@ -113,7 +113,7 @@ def test_crest_above_6_where_the_thesis_saw_shocks(default_values):
 
 @pytest.mark.parametrize("cond", ["V", "X", "XIV", "XVIII"])
 def test_other_seeds_similar_but_not_identical(cond):
-    base = synth.synthesize_array(cond, seed=synth.DEFAULT_SEED)
+    base = synth.synthesize(cond, seed=synth.DEFAULT_SEED).data
     expected = np.array(TABLE_3_2[cond]["rms"])
     for seed in (1, 2, 3):
         h = synth.synthesize(cond, seed=seed)
@@ -181,7 +181,7 @@ def test_history_layout_and_uncalibrated_conditions():
     # physically interpolated: levels grow with speed on one surface
     z = []
     for c in ("XV", "XVI", "XVII", "XVIII"):
-        aw = comfort.weight(synth.synthesize_array(c, duration=30.0)[:, 2], 800.0, "Wk")
+        aw = comfort.weight(synth.synthesize(c, duration=30.0).data[:, 2], 800.0, "Wk")
         z.append(comfort.effective_rms(aw))
     assert np.all(np.diff(z) > 0)
 

@@ -551,7 +551,7 @@ def check(numerals: list[str], records: list[tuple[float, int]] | None = None,
           f"RMS / VDV 5 min / crest (DOF)")
     for c in numerals:
         for duration, seed in records:
-            data = synth.synthesize_array(c, duration=duration, seed=seed, sample_rate=rate)
+            data = synth.synthesize(c, duration=duration, seed=seed, sample_rate=rate).data
             dev = np.zeros((6, 3))
             for d, dof in enumerate(synth.DOF_NAMES):
                 values = _metrics(_weight(data[:, d], rate, dof), rate)
