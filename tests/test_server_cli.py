@@ -53,7 +53,9 @@ def test_serve_monitor_and_remote_play(tmp_path) -> None:
             response = r.play(drive)
             t_end = time.monotonic()
             r.disarm()
-        monitor.send_signal(signal.SIGINT)   # ends the watch; the summary is written
+        # SIGTERM, not SIGINT: a shell without job control starts background commands with SIGINT
+        # ignored, and Python then installs no Ctrl-C handler (the watch would not end)
+        monitor.send_signal(signal.SIGTERM)   # ends the watch; the summary is written
         out, err = monitor.communicate(timeout=30)
         print(f"\narm {t_play - t_arm:.2f} s, play {t_end - t_play:.2f} s\n{out}")
         assert monitor.returncode == 0, err
