@@ -29,12 +29,15 @@ from shakerlab.runfile import RunFile, RunFileError
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
     from shakerlab.signals import Channel, TimeHistory
+    from shakerlab.twr.indicators import Indicators
     from shakerlab.twr.iteration import (
         Identification,
         IterationResult,
         Replication,
         ReplicationOptions,
     )
+    from shakerlab.twr.records import Verification
+    from shakerlab.twr.replicate import Verdict
 
 DEFAULT_OUT = Path("shakerlab-run")
 DEFAULT_CONDITION = "IX"
@@ -261,10 +264,16 @@ def identify(session: Session, run: RunFile, rep: Replication | None = None) -> 
 
 
 def load_identification(session: Session, run: RunFile) -> Replication:
-    """A replication that uses the FRF stored in the run file."""
+    """A replication that uses the FRF stored in the run file, and the noise of one play
+    that identification measured (the floors the stop and the verdict allow for), as the
+    identification's own replication had them."""
+    from shakerlab.twr.records import NoiseFloor
+
     rep = session.replication()
-    _exc, _resp, frf, _summary = run.identification()
+    _exc, _resp, frf, summary = run.identification()
     rep.use_model(frf)
+    if summary.get("noise"):
+        rep.noise = NoiseFloor.from_dict(summary["noise"])
     return rep
 
 
@@ -354,22 +363,29 @@ def _run(session: Session, run: RunFile, rep: Replication, *, identify: bool) ->
     record also keeps the target's span in the drive and the band, which the drive
     file's header carries.
     """
-    from shakerlab.twr.replicate import floors
     from shakerlab.twr.replicate import replicate as loop
 
     done = loop(rep, identify=identify, progress=session.progress,
                 identified=lambda ident: record_identification(run, ident),
                 iterated=iteration_recorder(run, rep))
-    ver, verdict = done.verification, done.verdict
-    run.write_verification(ver.drive, ver.response, channels=done.channels, dofs=done.dofs,
+    return _verified(run, rep, done.verification, done.channels, done.dofs, done.verdict,
+                     iterations=done.last.iteration, timings=done.timings)
+
+
+def _verified(run: RunFile, rep: Replication, ver: Verification, channels: Indicators, dofs: Indicators,
+              verdict: Verdict, *, iterations: int, timings: dict[str, float]) -> Outcome:
+    """Write the verification play and its verdict to the run file; the outcome of the run."""
+    from shakerlab.twr.replicate import floors
+
+    run.write_verification(ver.drive, ver.response, channels=channels, dofs=dofs,
                            converged=verdict.converged, reason=verdict.reason,
                            span=(rep.span.start, rep.span.stop - rep.span.start), band=rep.options.band,
                            best_iteration=ver.best_iteration)
     fl_s, fl_d = floors(rep)
-    return Outcome(verdict.converged, verdict.reason, done.last.iteration, ver.best_iteration,
-                   indicator_rows(done.channels, fl_s, verdict.channel_tolerances),
-                   indicator_rows(done.dofs, fl_d, verdict.dof_tolerances), rep.options.band,
-                   rep.options.stop.tolerance, run.path, timings=done.timings, history=history_rows(run))
+    return Outcome(verdict.converged, verdict.reason, iterations, ver.best_iteration,
+                   indicator_rows(channels, fl_s, verdict.channel_tolerances),
+                   indicator_rows(dofs, fl_d, verdict.dof_tolerances), rep.options.band,
+                   rep.options.stop.tolerance, run.path, timings=timings, history=history_rows(run))
 
 
 def replicate(session: Session, run_path: Path, *, settings: dict[str, Any] | None = None,
@@ -395,6 +411,49 @@ def continue_run(session: Session, run: RunFile, *, resume: bool) -> Outcome:
     if resume:
         resume_from(run, rep)
     return _run(session, run, rep, identify=False)
+
+
+def verify_stopped(session: Session, run: RunFile) -> Outcome:
+    """Verify a run whose iterations ended but that holds no verification play.
+
+    A process stopped during the verification play leaves a run file whose last iteration
+    carries the engine's stop status, so :func:`continue_run` has nothing to iterate. The
+    best iteration (the last one flagged best) is taken up from the file and its drive
+    verified and judged as the one loop does it
+    (:func:`shakerlab.twr.replicate.verify_best`).
+
+    Raises:
+        RunFileError: no identification or no complete iteration in the run file, or its
+            last iteration did not end the run (``shakerlab iterate --resume`` it).
+    """
+    from shakerlab.twr.replicate import verify_best
+
+    if not run.has_identification():
+        raise RunFileError(f"{run.path}: holds no identification (run `shakerlab identify` first)")
+    done = run.iteration_indices()
+    if not done:
+        raise RunFileError(f"{run.path}: holds no complete iteration to verify")
+    records = [run.iteration(k) for k in done]
+    last = records[-1]
+    if last.status is None:
+        raise RunFileError(f"{run.path}: iteration {last.index} did not end the run; resume it "
+                           "(`shakerlab iterate --resume`)")
+    best = next((r for r in reversed(records) if r.summary.get("best")), records[0])
+    rep = load_identification(session, run)
+    t0 = time.perf_counter()
+    try:
+        rep.resume(best.drive_space if best.drive_space is not None else best.drive,
+                   iteration=best.index, response=best.response)
+    except ReplicationError:
+        # the next drive, computed once the best play is taken up, may be refused (a run that
+        # diverged): it is not needed. An error before that leaves no best play: raised.
+        if best.index != rep.best_iteration:
+            raise
+    session.progress.stage("verification")
+    with rep:
+        ver, channels, dofs, verdict = verify_best(rep, status=last.status)
+    return _verified(run, rep, ver, channels, dofs, verdict, iterations=last.index,
+                     timings={"verification": time.perf_counter() - t0})
 
 
 # --------------------------------------------------------------------------- drive files

@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 FloatArray = NDArray[np.float64]
 
 __all__ = ["Replicated", "Verdict", "channel_and_dof_indicators", "floors", "floors_and_tolerances", "judge",
-           "replicate", "verification_drive"]
+           "replicate", "verification_drive", "verify_best"]
 
 
 @dataclass(frozen=True)
@@ -122,6 +122,16 @@ def verification_drive(rep: Replication) -> TimeHistory:
     return best.with_data(np.asarray(best.data, dtype=np.float32).astype(np.float64))
 
 
+def verify_best(rep: Replication, *, status: str | None) -> tuple[Verification, Indicators, Indicators, Verdict]:
+    """Play the best drive as a drive file holds it (:func:`verification_drive`) and judge that
+    play (:func:`judge`; ``status``: why the engine stopped): the verification, its indicators
+    per sensor channel and per DOF, the verdict. The loop's last step, and what verifies a run
+    stopped during its verification play (:func:`shakerlab.workflow.verify_stopped`)."""
+    ver = rep.verify(verification_drive(rep))
+    sens, dof = channel_and_dof_indicators(rep, ver.response)
+    return ver, sens, dof, judge(rep, sens, dof, status=status)
+
+
 @dataclass
 class Replicated:
     """What :func:`replicate` did: the verdict on the verification play, that play and its
@@ -203,9 +213,7 @@ def _replicate(rep: Replication, identify: bool, progress: Progress,
         raise ReplicationError("the replication played no iteration")
     t2 = time.perf_counter()
     progress.stage("verification")
-    ver = rep.verify(verification_drive(rep))
-    sens, dof = channel_and_dof_indicators(rep, ver.response)
-    verdict = judge(rep, sens, dof, status=results[-1].status or rep.finished or "stopped")
+    ver, sens, dof, verdict = verify_best(rep, status=results[-1].status or rep.finished or "stopped")
     timings = {"iterations": t2 - t1, "verification": time.perf_counter() - t2}
     if identify:
         timings = {"identification": t1 - t0, **timings, "total": time.perf_counter() - t0}
