@@ -25,13 +25,11 @@ from html.parser import HTMLParser
 from io import StringIO
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pytest
 
 from shakerlab import io, synth
 from shakerlab.batch.catalogue import ROW_KEYS
-from shakerlab.batch.engine import BatchResult
 from shakerlab.cli import main
 from shakerlab.runfile import RunFile
 
@@ -127,7 +125,8 @@ def test_worst_ratio_is_what_playing_the_drive_file_and_comparing_gives(local_ba
         assert max(d["rms_error_ratio"] for d in dofs) <= r["worst_rms_error_ratio"] * (1 + 1e-6)
         # the worst over the DOFs and the sensor channels: the DOFs' worst is the catalogue's or below it
         ver = RunFile(out / r["run_file"]).verification()
-        worst_dof = max(d["rms_error_ratio"] for d in ver.indicators["dofs"])
+        assert ver is not None
+        worst_dof = float(np.max(ver.dofs.rms_ratio))
         assert max(d["rms_error_ratio"] for d in dofs) == pytest.approx(worst_dof, rel=1e-6)
 
 
@@ -145,16 +144,14 @@ def test_shared_identification_covers_the_groups_envelope_and_every_run_file_nam
     expected = np.maximum(_band_rms(targets["IX"], band), _band_rms(targets["XIV"], band))
     np.testing.assert_allclose(env_rms, expected, rtol=1e-6)
     assert sorted(settings["batch"]["targets"]) == sorted([str(targets["IX"]), str(targets["XIV"])])
-    with h5py.File(out / GROUP, "r") as fh:
-        h_shared = fh["identification/frf/H"][()]
+    h_shared = shared.identification()[2].data
     for stem in ("IX", "XIV"):
         run = RunFile(out / f"{stem}__leuven-hexapod__rigid" / "run.h5")
         assert run.settings()["batch"]["identification"] == {
             "run_file": GROUP, "key": settings["batch"]["key"], "shared": True}
         summary = run.identification()[3]
         assert summary["shared"]["run_file"] == GROUP and summary["shared"]["targets"] == 2
-        with h5py.File(run.path, "r") as fh:
-            np.testing.assert_array_equal(fh["identification/frf/H"][()], h_shared)
+        np.testing.assert_array_equal(run.identification()[2].data, h_shared)
 
 
 # --------------------------------------------------------------------------- dask scheduler + dask worker
@@ -218,43 +215,110 @@ def dask_cluster(tmp_path_factory):
             fh.close()
 
 
-def test_dask_scheduler_and_worker_pair_on_loopback(dask_cluster, targets, tmp_path):
-    out = tmp_path / "batch"
-    code, log = _cli(["batch", str(targets["XVIII"]), str(targets["corrupt"]), "--scheduler", dask_cluster,
-                      "--backend", "model", "--identify-each", "--max-iterations", "1", "--no-report",
-                      "--out", str(out), "--json", str(out / "result.json")])
+VICTIM = "XIV__leuven-hexapod__rigid"
+
+
+@pytest.fixture(scope="module")
+def pair_batch(dask_cluster, targets, tmp_path_factory):
+    """``shakerlab batch --scheduler`` on the pair (XVIII, XIV, a corrupt file; each target its own
+    identification, a tolerance of 1e-6 that 3 iterations do not reach), run in a thread; the
+    worker process running XIV is SIGKILLed once XIV's first iteration is in its run file."""
+    out = tmp_path_factory.mktemp("pair")
+    run_path = out / VICTIM / "run.h5"
+    attempts_path = out / ".batch" / "attempts" / f"{VICTIM}.json"
+    argv = ["batch", str(targets["XVIII"]), str(targets["XIV"]), str(targets["corrupt"]), "--scheduler",
+            dask_cluster, "--backend", "model", "--identify-each", "--tolerance", "1e-6", "--max-iterations",
+            "3", "--no-report", "--out", str(out), "--json", str(out / "result.json")]
+    outcome: dict[str, object] = {}
+
+    def batch() -> None:
+        try:
+            outcome["cli"] = _cli(argv)
+        except BaseException as exc:       # noqa: BLE001 -- reported by the tests
+            outcome["error"] = exc
+
+    runner = threading.Thread(target=batch, daemon=True)
+    runner.start()
+    deadline = time.monotonic() + 300
+    while True:
+        assert runner.is_alive(), f"the batch ended before the job could be killed: {outcome}"
+        assert time.monotonic() < deadline, "the job never wrote an iteration"
+        try:
+            done = RunFile(run_path).iteration_indices() if run_path.exists() else []
+        except Exception:
+            done = []
+        if done:
+            break
+        time.sleep(0.05)
+    pid = json.loads(attempts_path.read_text())[0]["pid"]
+    killed_at = time.time()
+    os.kill(pid, signal.SIGKILL)           # the worker process running the job
+    runner.join(timeout=300)
+    assert not runner.is_alive() and "error" not in outcome, outcome
+    code, log = outcome["cli"]
+    return out, code, log, pid, killed_at
+
+
+def test_dask_scheduler_and_worker_pair_on_loopback(pair_batch, dask_cluster):
+    out, code, log, _pid, _t = pair_batch
     result = json.loads((out / "result.json").read_text())
     batch = result["batch"]
     assert batch["scheduler"] == dask_cluster and batch["local_cluster"] is False and batch["workers"] == 2
     assert batch["dashboard"] is None and "dashboard none" in log       # started with --no-dashboard
-    good, bad = result["jobs"]
-    assert good["status"] in ("converged", "not converged") and bad["status"] == "failed"
-    assert code == (0 if good["status"] == "converged" else 1)
-    # --identify-each: the job used its own identification, and its run file says so
-    assert good["identification"] == good["run_file"] == "XVIII__leuven-hexapod__rigid/run.h5"
-    run = RunFile(out / good["run_file"])
-    assert run.settings()["batch"]["identification"] == {"run_file": good["run_file"], "key": None,
-                                                         "shared": False}
-    assert "shared" not in run.identification()[3]
+    assert result["jobs"] == json.loads((out / "catalogue.json").read_text())["jobs"]
+    xviii, xiv, bad = result["jobs"]
+    assert bad["status"] == "failed" and "corrupt.rsp" in bad["reason"] and bad["drive_file"] is None
+    # a tolerance of 1e-6 is not reached: not converged after 3 iterations, exit 1
+    assert [(r["status"], r["iterations"]) for r in (xviii, xiv)] == [("not converged", 3)] * 2
+    assert code == 1
+    for good in (xviii, xiv):
+        # --identify-each: each job used its own identification, and its run file says so
+        assert good["identification"] == good["run_file"]
+        run = RunFile(out / good["run_file"])
+        assert run.settings()["batch"]["identification"] == {"run_file": good["run_file"], "key": None,
+                                                             "shared": False}
+        assert "shared" not in run.identification()[3]
+        # the workers that ran them are the cluster's processes, not this one
+        name = good["run_file"].split("/")[0]
+        attempts = json.loads((out / ".batch" / "attempts" / f"{name}.json").read_text())
+        assert attempts[-1]["pid"] != os.getpid() and attempts[-1]["finished"]
     assert not (out / "_identification").exists()
-    # the worker that ran it is one of the cluster's processes, not this one
-    attempts = json.loads((out / ".batch" / "attempts" / "XVIII__leuven-hexapod__rigid.json").read_text())
-    assert len(attempts) == 1 and attempts[0]["pid"] != os.getpid() and attempts[0]["finished"]
     # the index: a sortable table linking what the workers wrote, nothing from outside
     page = _Links()
     text = (out / "index.html").read_text()
     page.feed(text)
     assert page.srcs == [] and "http" not in text.lower().replace("http-equiv", "")
-    assert sorted(page.links) == ["XVIII__leuven-hexapod__rigid/drive.drv", "XVIII__leuven-hexapod__rigid/run.h5"]
+    assert sorted(page.links) == sorted(f"{r[k]}" for r in (xviii, xiv) for k in ("drive_file", "run_file"))
     assert all((out / link).is_file() for link in page.links)
     assert not any(link.startswith("corrupt__") for link in page.links)       # nothing of it exists
     assert "addEventListener" in text and "<th>" in text
 
 
+def test_a_worker_killed_mid_job_costs_only_that_job_which_resumes(pair_batch):
+    """The pair's worker running a job is SIGKILLed after the job's first iteration: its nanny starts a
+    new worker, the scheduler runs the job again, the job continues from its run file."""
+    out, _code, _log, pid, killed_at = pair_batch
+    result = json.loads((out / "result.json").read_text())
+    rows = {r["run_file"].split("/")[0]: r for r in result["jobs"]}
+    assert result["batch"]["retried"] == [VICTIM]
+    assert "retried after its worker died" in rows[VICTIM]["reason"]
+    assert rows[VICTIM]["iterations"] == 3 and rows[VICTIM]["drive_file"] is not None
+    attempts = json.loads((out / ".batch" / "attempts" / f"{VICTIM}.json").read_text())
+    assert [a["finished"] for a in attempts] == [False, True] and attempts[0]["pid"] == pid
+    assert attempts[1]["pid"] != pid
+    # resumed, not started over: the iteration written before the kill is still the first one
+    run = RunFile(out / VICTIM / "run.h5")
+    assert run.iteration_indices() == [1, 2, 3]
+    assert datetime.fromisoformat(run.iteration(1).timestamp).timestamp() <= killed_at + 1
+    other = "XVIII__leuven-hexapod__rigid"
+    assert len(json.loads((out / ".batch" / "attempts" / f"{other}.json").read_text())) == 1
+    assert "retried" not in rows[other]["reason"]
+
+
 def test_scheduler_that_is_not_there_is_one_clear_error(tmp_path, targets):
     import dask
 
-    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
         code, log = _cli(["batch", str(targets["IX"]), "--scheduler", f"tcp://127.0.0.1:{_free_port()}",
                           "--out", str(tmp_path / "b")])
     assert code == 2 and "Traceback" not in log
@@ -288,61 +352,3 @@ def test_the_same_batch_again_skips_the_complete_jobs(local_batch, dask_cluster)
         assert (a["status"], a["iterations"], a["worst_rms_error_ratio"]) == \
                (b["status"], b["iterations"], b["worst_rms_error_ratio"])
     assert "skipped (complete)" in log
-
-
-# --------------------------------------------------------------------------- a worker killed mid-job
-def test_a_worker_killed_mid_job_costs_only_that_job_which_resumes(targets, tmp_path, dask_cluster):
-    """The pair's worker running a job is SIGKILLed after the job's first iteration: its nanny starts a
-    new worker, the scheduler runs the job again, the job continues from its run file."""
-    from shakerlab.batch import make_plan, new_settings, rig_spec, run_batch
-
-    out = tmp_path / "batch"
-    victim = "XIV__leuven-hexapod__rigid"
-    run_path = out / victim / "run.h5"
-    attempts_path = out / ".batch" / "attempts" / f"{victim}.json"
-    plan = make_plan([str(targets["IX"]), str(targets["XIV"])], [rig_spec(None)], [None])
-    settings = new_settings(out, backend="model", tolerance=1e-6, max_iterations=3, report=False)
-    outcome: dict[str, object] = {}
-
-    def batch() -> None:
-        try:
-            outcome["result"] = run_batch(plan, settings, scheduler=dask_cluster)
-        except BaseException as exc:       # noqa: BLE001 -- reported by the test below
-            outcome["error"] = exc
-
-    runner = threading.Thread(target=batch, daemon=True)
-    runner.start()
-    deadline = time.monotonic() + 400
-    while True:
-        assert runner.is_alive(), f"the batch ended before the job could be killed: {outcome}"
-        assert time.monotonic() < deadline, "the job never wrote an iteration"
-        try:
-            done = RunFile(run_path).iteration_indices() if run_path.exists() else []
-        except Exception:
-            done = []
-        if done:
-            break
-        time.sleep(0.1)
-    pid = json.loads(attempts_path.read_text())[0]["pid"]
-    killed_at = time.time()
-    os.kill(pid, signal.SIGKILL)           # the worker process running the job
-    runner.join(timeout=600)
-    assert not runner.is_alive() and "error" not in outcome, outcome
-    result = outcome["result"]
-    assert isinstance(result, BatchResult)
-    cat = json.loads((out / "catalogue.json").read_text())["jobs"]
-    assert cat == result.rows
-    rows = {r["run_file"].split("/")[0]: r for r in cat}
-    # every job in the catalogue; a tolerance of 1e-6 is not reached: not converged after 3 iterations
-    assert len(rows) == 2 and all(r["status"] == "not converged" for r in rows.values()), rows
-    assert [j.name for j in result.jobs if j.retried] == [victim]
-    assert "retried after its worker died" in rows[victim]["reason"]
-    assert rows[victim]["iterations"] == 3
-    attempts = json.loads(attempts_path.read_text())
-    assert [a["finished"] for a in attempts] == [False, True] and attempts[0]["pid"] == pid
-    assert attempts[1]["pid"] != pid
-    # resumed, not started over: the iterations written before the kill are still the first ones
-    run = RunFile(run_path)
-    assert datetime.fromisoformat(run.iteration(1).timestamp).timestamp() <= killed_at + 1
-    for other in set(rows) - {victim}:
-        assert len(json.loads((out / ".batch" / "attempts" / f"{other}.json").read_text())) == 1

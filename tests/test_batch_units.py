@@ -14,6 +14,7 @@ from scipy import signal as sps
 from shakerlab.batch.catalogue import ROW_KEYS, make_row, write_catalogue, write_index
 from shakerlab.batch.envelope import TargetSurvey, envelope_target
 from shakerlab.batch.plan import BatchError, RigSpec, make_plan
+from shakerlab.progress import Progress
 
 FS = 800.0
 BAND = (0.3, 40.0)
@@ -136,51 +137,48 @@ def test_catalogue_rows_are_the_issue_schema_and_the_index_links_what_exists(tmp
 
 
 # --------------------------------------------------------------------------- a stopped run
+class _CopyAtVerification(Progress):
+    """A progress sink that copies the run file when the verification play starts: the run
+    file a process stopped during that play leaves behind."""
+
+    def __init__(self, path: Path, copy: Path) -> None:
+        self.path, self.copy = path, copy
+
+    def stage(self, text: str) -> None:
+        if text == "verification":
+            shutil.copyfile(self.path, self.copy)
+
+
 def test_verify_stopped_verifies_the_best_iteration_as_the_uninterrupted_run_does(tmp_path, rig):
     """A run whose iterations ended without a verification (a process stopped during the
     verification play) is verified as replicate would have verified it."""
-    from shakerlab.simulator.linear import LinearPlant
-
     from shakerlab import synth
     from shakerlab.runfile import RunFile
-    from shakerlab.workflow import (
-        Session,
-        identify,
-        iterate,
-        make_options,
-        start_run,
-        verify,
-        verify_stopped,
-    )
+    from shakerlab.simulator.linear import LinearPlant
+    from shakerlab.workflow import Session, make_options, replicate, verify_stopped
 
     target = synth.synthesize("XIV", duration=10.0, seed=5)
-    options = make_options(tolerance=1e-6, max_iterations=3)
-    session = Session(rig=rig, backend=LinearPlant(rig), target=target, options=options)
-    path = tmp_path / "run.h5"
-    run = start_run(path, session, {})
-    with session.backend:
-        rep = identify(session, run)
-        results = list(iterate(session, run, rep))
-        stopped = tmp_path / "stopped.h5"
-        shutil.copyfile(path, stopped)
-        whole = verify(session, run, rep, results[-1])
-    assert results[-1].status == "max_iterations"
+    options = make_options(tolerance=1e-6, max_iterations=2)
+    path, stopped = tmp_path / "run.h5", tmp_path / "stopped.h5"
+    session = Session(rig=rig, backend=LinearPlant(rig), target=target, options=options,
+                      progress=_CopyAtVerification(path, stopped))
+    whole = replicate(session, path)
+    assert RunFile(stopped).verification() is None and RunFile(stopped).attrs()["status"] == "iterating"
     again = Session(rig=rig, backend=LinearPlant(rig), target=target, options=options)
-    with again.backend:
-        resumed = verify_stopped(again, RunFile(stopped))
+    resumed = verify_stopped(again, RunFile(stopped))
+    assert again.backend.state.name == "CLOSED"             # whoever opens a device closes it
     assert resumed.best_iteration == whole.best_iteration
-    assert resumed.iterations == whole.iterations == 3
+    assert resumed.iterations == whole.iterations == 2
     assert resumed.reason == whole.reason and "max_iterations" in resumed.reason
     for a, b in zip(resumed.dofs + resumed.channels, whole.dofs + whole.channels, strict=True):
         assert a["rms_error_ratio"] == pytest.approx(b["rms_error_ratio"], rel=1e-9)
     assert RunFile(stopped).attrs()["status"] == "not converged"
 
 
-def test_verify_stopped_refuses_a_run_without_iterations(tmp_path, rig):
-    from shakerlab.simulator.linear import LinearPlant
-
+def test_verify_stopped_refuses_a_run_without_identification_or_iterations(tmp_path, rig):
     from shakerlab import synth
     from shakerlab.runfile import RunFile, RunFileError
+    from shakerlab.simulator.linear import LinearPlant
     from shakerlab.workflow import Session, make_options, start_run, verify_stopped
 
     session = Session(rig=rig, backend=LinearPlant(rig), target=synth.synthesize("IX", duration=10.0),

@@ -6,10 +6,13 @@ other seeds per job) are run
 * as plain replications one after the other in this process (what
   ``shakerlab replicate`` does per target: validate, replicate, drive file, report);
 * as a batch on a local Dask cluster of 1 worker with ``identify_each`` (the same work
-  per job): the *per-job overhead* is the batch's wall time less the jobs' own work
-  (replication, drive file, report, timed inside the tasks), per job -- cluster start,
-  scheduling, surveys, catalogue and index, the job's own checks -- and, as a check,
-  the batch's wall time per job less the plain replication's;
+  per job): the *cluster's start* (its worker process up and connected) and shutdown,
+  once per batch, are measured on their own (:attr:`BatchResult.cluster_start_s
+  <shakerlab.batch.engine.BatchResult.cluster_start_s>`), and the *per-job overhead
+  over a plain replicate* is ``(batch wall - cluster start - shutdown) / jobs - the
+  plain replicate's wall per job``: what each further job of a long programme costs
+  beyond the replication itself (scheduling, the job's checks and book-keeping, the
+  catalogue and index, a worker's first imports spread over its jobs);
 * as a batch of 2 workers with ``identify_each``: jobs per hour and the speed-up of
   independent jobs (the engine's own scaling);
 * as a batch of 1 and of 2 workers with the shared identification (the default): its
@@ -88,6 +91,7 @@ def _batch(targets: Sequence[Path], out: Path, *, workers: int, identify_each: b
     jobs = [j for j in result.jobs if j.timings]
     return {
         "workers": workers, "identify_each": identify_each, "jobs": len(result.rows), "wall_s": wall,
+        "cluster_start_s": result.cluster_start_s, "cluster_stop_s": result.cluster_stop_s,
         "jobs_per_hour": 3600.0 * len(result.rows) / wall, "counts": result.counts,
         "process_cpu_s": cpu, "cpu_share": cpu / (wall * workers),
         "work_s": sum(j.timings["work"] for j in jobs), "cpu_s": sum(j.timings["cpu"] for j in jobs),
@@ -104,6 +108,7 @@ def _plain(targets: Sequence[Path], out: Path, *, backend: str, report: bool,
     """Each target as ``shakerlab replicate`` does it, one after the other, in this process."""
     from shakerlab import io
     from shakerlab import rig as rigmod
+    from shakerlab.batch.plan import Settings
     from shakerlab.batch.tasks import io_counters
     from shakerlab.drivers import open_backend
     from shakerlab.report import write_report
@@ -118,7 +123,8 @@ def _plain(targets: Sequence[Path], out: Path, *, backend: str, report: bool,
         io0 = io_counters()
         t0 = time.perf_counter()
         rig = rigmod.load()
-        session = Session(rig=rig, backend=open_backend(backend, rig, **({"seed": 0} if backend == "sim" else {})),
+        config = Settings("", backend=backend).backend_config(None)     # the batch's backend, seed 0
+        session = Session(rig=rig, backend=open_backend(backend, rig, **config),
                           target=io.read(path), options=make_options(max_iterations=max_iterations))
         run_path = out / f"plain-{k}" / "run.h5"
         rep = validate(session)
@@ -232,8 +238,9 @@ def bench_batch(quick: bool = False) -> dict[str, Any]:
                               **{**kw, "report": True, "max_iterations": 6})
     speedup = each1["wall_s"] / each2["wall_s"]
     speedup_shared = shared1["wall_s"] / shared2["wall_s"]
-    overhead = (each1["wall_s"] - each1["work_s"]) / n
-    overhead_vs_plain = each1["wall_s"] / n - float(np.mean(plain["per_job_s"]))
+    plain_job = float(np.mean(plain["per_job_s"]))
+    once = each1["cluster_start_s"] + each1["cluster_stop_s"]
+    overhead = (each1["wall_s"] - once) / n - plain_job
     saved = each1["wall_s"] - shared1["wall_s"]
     what = f"{n} jobs, {backend}, {seconds:g} s targets, <= {iterations} iterations" + (", reports" if report else "")
     rows["jobs"] = {"value": what}
@@ -248,11 +255,15 @@ def bench_batch(quick: bool = False) -> dict[str, Any]:
     rows["speed-up 2 workers / 1, shared identification"] = {
         "value": speedup_shared, "unit": "x",
         "goal": f"Amdahl bound {_amdahl(shared1):.2f} (the group's identification is serial)"}
-    rows["per-job overhead (batch wall - jobs' work) / jobs, 1 worker"] = {
-        "value": overhead, "unit": "s", "goal": "<= 2", "ok": overhead <= 2.0}
-    rows["per-job wall: batch (1 worker, identify each) - plain replicate"] = {
-        "value": overhead_vs_plain, "unit": "s", "goal": f"plain {np.mean(plain['per_job_s']):.1f} s/job, "
-                                                         f"{_fmt(plain)}"}
+    rows["cluster start / shutdown, 1 worker (once per batch)"] = {
+        "value": f"{each1['cluster_start_s']:.1f} / {each1['cluster_stop_s']:.1f}", "unit": "s",
+        "goal": "2 workers: " + f"{each2['cluster_start_s']:.1f} / {each2['cluster_stop_s']:.1f} s"}
+    rows["per-job overhead over a plain replicate, 1 worker: (batch wall - cluster start - shutdown) / jobs "
+         "- plain wall / job"] = {
+        "value": overhead, "unit": "s", "ok": overhead <= 2.0,
+        "goal": f"<= 2 (batch {each1['wall_s']:.1f} s for {n} jobs, plain {plain_job:.1f} s/job, {_fmt(plain)})"}
+    rows["jobs' own work in the batch (replication, drive file, timed in the tasks) / plain wall, per job"] = {
+        "value": f"{each1['work_s'] / n:.1f} / {plain_job:.1f}", "unit": "s"}
     rows["process start and imports (a plain replicate per target; a batch per worker)"] = {
         "value": startup, "unit": "s"}
     rows["shared identification saves (1 worker)"] = {

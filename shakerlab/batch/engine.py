@@ -92,6 +92,10 @@ class BatchResult:
     jobs: list[JobResult]
     identifications: list[SharedIdentification] = field(default_factory=list)
     wall_s: float = 0.0
+    #: s the cluster took to start (a local cluster: its worker processes up; else the
+    #: connection) and to shut down: once per batch, whatever its number of jobs
+    cluster_start_s: float = 0.0
+    cluster_stop_s: float = 0.0
 
     @property
     def counts(self) -> dict[str, int]:
@@ -105,7 +109,8 @@ class BatchResult:
         return {"jobs": self.rows, "batch": {
             "out": str(self.out), "scheduler": self.cluster.scheduler, "workers": self.cluster.workers,
             "local_cluster": self.cluster.local, "dashboard": self.cluster.dashboard,
-            "wall_s": self.wall_s, "counts": self.counts,
+            "wall_s": self.wall_s, "cluster_start_s": self.cluster_start_s,
+            "cluster_stop_s": self.cluster_stop_s, "counts": self.counts,
             "catalogue": str(self.out / "catalogue.json"), "index": str(self.out / "index.html"),
             "skipped": [j.name for j in self.jobs if j.skipped],
             "retried": [j.name for j in self.jobs if j.retried],
@@ -273,7 +278,9 @@ def run_batch(plan: Plan, settings: Settings, *, workers: int | None = None, sch
         raise BatchError(f"the batch folder must be an absolute path, got {out}")
     with _locked(out):
         write_manifest(settings)
+        t_start = time.perf_counter()
         with connect(workers, scheduler) as (client, info):
+            start_s = time.perf_counter() - t_start
             tag = settings.invocation[:8]
             surveys: dict[tuple[str, str], Any] = {}
             idents: dict[str, Any] = {}
@@ -321,11 +328,13 @@ def run_batch(plan: Plan, settings: Settings, *, workers: int | None = None, sch
             except BaseException:
                 client.cancel([*futures, *idents.values(), *surveys.values()])
                 raise
+            t_stop = time.perf_counter()
+        stop_s = time.perf_counter() - t_stop
     rows = [results[j.name].row for j in plan.jobs]
     write_catalogue(out, rows)
     write_index(out, rows)
     result = BatchResult(out, info, rows, [results[j.name] for j in plan.jobs], identifications,
-                         time.perf_counter() - t0)
+                         time.perf_counter() - t0, start_s, stop_s)
     progress.finished(result)
     return result
 

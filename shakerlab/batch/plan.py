@@ -88,7 +88,7 @@ class Settings:
         from shakerlab.workflow import make_options
 
         return make_options(tolerance=self.tolerance, max_iterations=self.max_iterations,
-                            seed=self.seed, resample=self.resample)
+                            phase_seed=self.seed, resample=self.resample)
 
     def backend_config(self, payload: str | None) -> dict[str, Any]:
         """Keyword arguments of :func:`shakerlab.drivers.open_backend` for ``payload``."""

@@ -376,7 +376,7 @@ def _run_state(path: Path, key: str) -> tuple[str, int]:
     done = run.iteration_indices()
     if run.attrs().get("status") in ("converged", "not converged"):
         return "verified", done[-1] if done else 0
-    if done and run.iteration(done[-1]).indicators.get("status") not in (None, "", "None"):
+    if done and run.iteration(done[-1]).status is not None:
         return "stopped", done[-1]
     return "iterating", done[-1] if done else 0
 
@@ -405,9 +405,9 @@ def _verdict(path: Path) -> tuple[str, str, int, float | None]:
     done = run.iteration_indices()
     if ver is None:
         raise BatchError(f"{path}: holds no verification")
-    ratios = [r["rms_error_ratio"] for key in ("dofs", "channels") for r in ver.indicators.get(key, [])]
-    status = "converged" if ver.indicators["converged"] else "not converged"
-    return status, str(ver.indicators["reason"]), done[-1] if done else 0, max(ratios) if ratios else None
+    ratios = [float(r) for ind in (ver.dofs, ver.channels) for r in ind.rms_ratio]
+    status = "converged" if ver.converged else "not converged"
+    return status, ver.reason, done[-1] if done else 0, max(ratios) if ratios else None
 
 
 def _advance(job: JobSpec, settings: Settings, session: Session, key: str,

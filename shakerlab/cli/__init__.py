@@ -32,6 +32,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "shakerlab.cli.play",
     "shakerlab.cli.compare",
     "shakerlab.cli.workflow",
+    "shakerlab.cli.batch",
     "shakerlab.cli.report",
     "shakerlab.cli.checkdrive",
     "shakerlab.cli.bench",

@@ -20,7 +20,8 @@ files stop. A bad target fails its own jobs (one-line reason in the catalogue) a
 other. Exit status: 0 every job converged, 1 some did not or failed, 2 bad options.
 
 ``--json PATH``: ``{"jobs": [row, ...] (the catalogue's), "batch": {"out", "scheduler",
-"workers", "local_cluster", "dashboard" (str|null), "wall_s", "counts" {status: n},
+"workers", "local_cluster", "dashboard" (str|null), "wall_s", "cluster_start_s",
+"cluster_stop_s", "counts" {status: n},
 "catalogue", "index", "skipped" [job], "retried" [job], "resumed" {job: what},
 "identifications" [{"group", "ok", "reason", "run_file", "reused", "targets",
 "wall_s"}]}}``.
@@ -171,7 +172,8 @@ def console_progress(quiet: bool = False) -> BatchProgress:
                 self._bar.stop()
                 self._bar = None
             counts = ", ".join(f"{n} {s}" for s, n in result.counts.items())
-            self.console.print(f"{len(result.rows)} jobs in {result.wall_s:.1f} s: {counts}")
+            self.console.print(f"{len(result.rows)} jobs in {result.wall_s:.1f} s (the cluster's start "
+                               f"{result.cluster_start_s:.1f} s, shutdown {result.cluster_stop_s:.1f} s): {counts}")
             self.console.print(f"catalogue {result.out / 'catalogue.json'}; table {result.out / 'index.html'}")
 
     return ConsoleProgress(quiet)

@@ -22,6 +22,7 @@ BENCHMARKS: dict[str, str] = {
     "robustness": "shakerlab.twr.robustness:bench_robustness",
     "drivers": "shakerlab.drivers.bench:bench_drivers",
     "evaluation": "shakerlab.evaluation.bench:bench_evaluation",
+    "batch": "shakerlab.batch.bench:bench_batch",
     "console": "shakerlab.console.bench:bench_console",
 }
 
