@@ -1,6 +1,6 @@
 """``shakerlab batch`` on real Dask clusters: a LocalCluster of 2 workers, a ``dask scheduler`` and
-``dask worker`` pair on loopback (which also runs the re-run and the worker kill), a worker
-killed mid-batch, a re-run that skips what is done.
+``dask worker`` pair on loopback (its batch, run as a command of its own while the LocalCluster's
+runs, has a worker killed mid-job; the re-run that skips what is done runs on it too).
 
 The jobs run on the ``model`` backend (the linear plant: a second or so per play) with
 10 s targets (the shortest the synthesiser makes), one to three iterations and ``--no-report``
@@ -70,8 +70,9 @@ def targets(tmp_path_factory) -> dict[str, Path]:
 
 # --------------------------------------------------------------------------- LocalCluster
 @pytest.fixture(scope="module")
-def local_batch(targets, tmp_path_factory):
-    """Two good targets, a corrupt file, a 1000 Hz target and a missing one on a LocalCluster of 2."""
+def local_batch(targets, tmp_path_factory, pair_started):
+    """Two good targets, a corrupt file, a 1000 Hz target and a missing one on a LocalCluster of 2
+    (while the pair's batch runs)."""
     out = tmp_path_factory.mktemp("batch")
     argv = ["batch", str(targets["IX"]), str(targets["XIV"]), str(targets["corrupt"]), str(targets["rate"]),
             str(targets["missing"]), "--backend", "model", "--workers", "2", "--max-iterations", "1",
@@ -203,11 +204,7 @@ def dask_cluster(tmp_path_factory):
             [sys.executable, "-m", "dask", "worker", address, "--nthreads", "1", "--nworkers", "2",
              "--host", "127.0.0.1", "--no-dashboard", "--death-timeout", "60"],
             stdout=logs[1], stderr=subprocess.STDOUT, start_new_session=True))
-        from distributed import Client
-
-        with Client(address, timeout=60) as client:
-            client.wait_for_workers(2, timeout=120)
-        yield address
+        yield address         # the pair batch waits for its two workers (while the LocalCluster runs)
     finally:
         for proc in reversed(procs):
             _stop(proc)
@@ -218,45 +215,78 @@ def dask_cluster(tmp_path_factory):
 VICTIM = "XIV__leuven-hexapod__rigid"
 
 
-@pytest.fixture(scope="module")
-def pair_batch(dask_cluster, targets, tmp_path_factory):
-    """``shakerlab batch --scheduler`` on the pair (XVIII, XIV, a corrupt file; each target its own
-    identification, a tolerance of 1e-6 that 3 iterations do not reach), run in a thread; the
-    worker process running XIV is SIGKILLed once XIV's first iteration is in its run file."""
-    out = tmp_path_factory.mktemp("pair")
-    run_path = out / VICTIM / "run.h5"
-    attempts_path = out / ".batch" / "attempts" / f"{VICTIM}.json"
-    argv = ["batch", str(targets["XVIII"]), str(targets["XIV"]), str(targets["corrupt"]), "--scheduler",
-            dask_cluster, "--backend", "model", "--identify-each", "--tolerance", "1e-6", "--max-iterations",
-            "3", "--no-report", "--out", str(out), "--json", str(out / "result.json")]
-    outcome: dict[str, object] = {}
+class _PairBatch(threading.Thread):
+    """The pair's batch, in the background while the LocalCluster's runs (two clusters, two
+    cores: each fills the other's waits): once the pair has its two workers, ``shakerlab batch
+    --scheduler`` as a process of its own (XVIII, XIV, a corrupt file; each target its own
+    identification; a tolerance of 1e-6 that 3 iterations do not reach); the worker process
+    running XIV is SIGKILLed once XIV's first iteration is in its run file."""
 
-    def batch() -> None:
+    def __init__(self, address: str, targets: dict[str, Path], out: Path) -> None:
+        super().__init__(daemon=True)
+        self.address, self.out = address, out
+        self.argv = ["batch", str(targets["XVIII"]), str(targets["XIV"]), str(targets["corrupt"]),
+                     "--scheduler", address, "--backend", "model", "--identify-each", "--tolerance", "1e-6",
+                     "--max-iterations", "3", "--no-report", "--out", str(out),
+                     "--json", str(out / "result.json")]
+        self.error: BaseException | None = None
+        self.code: int | None = None
+        self.log = ""
+        self.pid = 0
+        self.killed_at = 0.0
+
+    def run(self) -> None:
         try:
-            outcome["cli"] = _cli(argv)
+            self._run()
         except BaseException as exc:       # noqa: BLE001 -- reported by the tests
-            outcome["error"] = exc
+            self.error = exc
 
-    runner = threading.Thread(target=batch, daemon=True)
+    def _run(self) -> None:
+        from distributed import Client
+
+        with Client(self.address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=120)
+        run_path = self.out / VICTIM / "run.h5"
+        attempts_path = self.out / ".batch" / "attempts" / f"{VICTIM}.json"
+        with open(self.out / "cli.log", "w") as log:
+            proc = subprocess.Popen([sys.executable, "-m", "shakerlab", *self.argv], stdout=log,
+                                    stderr=subprocess.STDOUT, start_new_session=True)
+            try:
+                deadline = time.monotonic() + 300
+                while True:
+                    if proc.poll() is not None:
+                        raise AssertionError(f"the batch ended (exit {proc.returncode}) before the job "
+                                             "could be killed")
+                    if time.monotonic() > deadline:
+                        raise AssertionError("the job never wrote an iteration")
+                    try:
+                        done = RunFile(run_path).iteration_indices() if run_path.exists() else []
+                    except Exception:
+                        done = []
+                    if done:
+                        break
+                    time.sleep(0.05)
+                self.pid = json.loads(attempts_path.read_text())[0]["pid"]
+                self.killed_at = time.time()
+                os.kill(self.pid, signal.SIGKILL)           # the worker process running the job
+                self.code = proc.wait(timeout=300)
+            finally:
+                _stop(proc)
+        self.log = (self.out / "cli.log").read_text()
+
+
+@pytest.fixture(scope="module")
+def pair_started(dask_cluster, targets, tmp_path_factory):
+    runner = _PairBatch(dask_cluster, targets, tmp_path_factory.mktemp("pair"))
     runner.start()
-    deadline = time.monotonic() + 300
-    while True:
-        assert runner.is_alive(), f"the batch ended before the job could be killed: {outcome}"
-        assert time.monotonic() < deadline, "the job never wrote an iteration"
-        try:
-            done = RunFile(run_path).iteration_indices() if run_path.exists() else []
-        except Exception:
-            done = []
-        if done:
-            break
-        time.sleep(0.05)
-    pid = json.loads(attempts_path.read_text())[0]["pid"]
-    killed_at = time.time()
-    os.kill(pid, signal.SIGKILL)           # the worker process running the job
-    runner.join(timeout=300)
-    assert not runner.is_alive() and "error" not in outcome, outcome
-    code, log = outcome["cli"]
-    return out, code, log, pid, killed_at
+    return runner
+
+
+@pytest.fixture(scope="module")
+def pair_batch(pair_started):
+    pair_started.join(timeout=400)
+    assert not pair_started.is_alive() and pair_started.error is None, pair_started.error
+    return pair_started.out, pair_started.code, pair_started.log, pair_started.pid, pair_started.killed_at
 
 
 def test_dask_scheduler_and_worker_pair_on_loopback(pair_batch, dask_cluster):
