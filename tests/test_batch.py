@@ -234,6 +234,7 @@ class _PairBatch(threading.Thread):
         self.log = ""
         self.pid = 0
         self.killed_at = 0.0
+        self.proc: subprocess.Popen | None = None
 
     def run(self) -> None:
         try:
@@ -249,8 +250,8 @@ class _PairBatch(threading.Thread):
         run_path = self.out / VICTIM / "run.h5"
         attempts_path = self.out / ".batch" / "attempts" / f"{VICTIM}.json"
         with open(self.out / "cli.log", "w") as log:
-            proc = subprocess.Popen([sys.executable, "-m", "shakerlab", *self.argv], stdout=log,
-                                    stderr=subprocess.STDOUT, start_new_session=True)
+            self.proc = proc = subprocess.Popen([sys.executable, "-m", "shakerlab", *self.argv], stdout=log,
+                                                stderr=subprocess.STDOUT, start_new_session=True)
             try:
                 deadline = time.monotonic() + 300
                 while True:
@@ -279,7 +280,10 @@ class _PairBatch(threading.Thread):
 def pair_started(dask_cluster, targets, tmp_path_factory):
     runner = _PairBatch(dask_cluster, targets, tmp_path_factory.mktemp("pair"))
     runner.start()
-    return runner
+    yield runner
+    runner.join(timeout=400)          # the batch ends before the pair it runs on is stopped
+    if runner.proc is not None:
+        _stop(runner.proc)
 
 
 @pytest.fixture(scope="module")
