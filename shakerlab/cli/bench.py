@@ -59,6 +59,13 @@ def _normalise(result: Any) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _not_run(exc: Exception) -> str:
+    """One line on why an area could not run (a missing optional package named as such)."""
+    if isinstance(exc, ModuleNotFoundError) and exc.name:
+        return f"needs the {exc.name.split('.')[0]} package, which is not installed (pip install 'shakerlab[test]')"
+    return " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+
+
 def bench_command(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
@@ -72,8 +79,13 @@ def bench_command(args: argparse.Namespace) -> int:
     for area in areas:
         module_name, _, func_name = BENCHMARKS[area].partition(":")
         console.print(f"[bold]bench {area}[/bold] ...")
-        func = getattr(importlib.import_module(module_name), func_name)
-        sections[area] = _normalise(func(quick=args.quick))
+        try:
+            func = getattr(importlib.import_module(module_name), func_name)
+            sections[area] = _normalise(func(quick=args.quick))
+        except Exception as exc:   # one area that cannot run does not lose the others' results
+            reason = _not_run(exc)
+            console.print(f"bench {area}: not run: {reason}", markup=False, soft_wrap=True)
+            sections[area] = {"not_run": {"value": reason, "ok": False}}
     table = Table(title="shakerlab bench" + (" (quick)" if args.quick else ""))
     for col in ("area", "metric", "value", "unit", "goal", "ok"):
         table.add_column(col)

@@ -1,0 +1,35 @@
+"""``shakerlab bench``: an area that cannot run (a missing optional package) is reported in
+one line and the other areas' results are still printed and written."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from shakerlab.cli import bench, main
+
+
+def _fails(quick: bool = False) -> dict[str, float]:
+    raise ValueError("the rig file is\nbroken")
+
+
+def test_an_area_that_cannot_run_loses_nothing_else(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(bench, "BENCHMARKS", {
+        "missing": "shakerlab_no_such_package.bench:bench_x",
+        "kinematics": bench.BENCHMARKS["kinematics"],
+        "broken": f"{__name__}:_fails",
+    })
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--json", str(out)]) == 1      # an area not run is a goal not met
+    text = capsys.readouterr().out
+    assert ("bench missing: not run: needs the shakerlab_no_such_package package, which is not installed"
+            in text)
+    assert "bench broken: not run: ValueError: the rig file is broken" in text
+    doc = json.loads(out.read_text())
+    assert doc["sections"]["missing"]["not_run"]["ok"] is False
+    # the area that ran is all there: 65 536 poses through the inverse kinematics, in ms
+    ik = doc["sections"]["kinematics"]
+    assert any(0.0 < float(m["value"]) < 10_000.0 for k, m in ik.items() if "inverse" in k)
