@@ -57,6 +57,7 @@ from shakerlab.console.jobs import (
 )
 from shakerlab.console.runs import RunsFolder
 from shakerlab.errors import ShakerlabError
+from shakerlab.kinematics import DOF_NAMES
 from shakerlab.units import STANDARD_GRAVITY
 
 if TYPE_CHECKING:
@@ -499,7 +500,7 @@ class ConsoleSession:
         job = self.job
         return {"rig": {"name": self.rig.name, "backend": self.backend_name, "sample_rate": self.rig.sample_rate,
                         "half_stroke": env.half_stroke, "legs": list(self.rig.drive_names),
-                        "dofs": ["x", "y", "z", "roll", "pitch", "yaw"], "realtime": self.realtime},
+                        "dofs": list(DOF_NAMES), "realtime": self.realtime},
                 "telemetry_rate": self.telemetry_rate,
                 "job": job.summary() if job is not None else None,
                 "rows": list(job.rows) if job is not None else [],
