@@ -22,6 +22,7 @@ def test_serve_monitor_and_remote_play(tmp_path) -> None:
         [sys.executable, "-m", "shakerlab", "serve", "--backend", "sim", "--seed", "2", "--realtime",
          "--bind", "tcp://127.0.0.1:*", "--json", str(info_path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    monitor: subprocess.Popen[str] | None = None
     try:
         deadline = time.monotonic() + 60
         while not info_path.exists():
@@ -64,6 +65,8 @@ def test_serve_monitor_and_remote_play(tmp_path) -> None:
         s_out, s_err = serve.communicate(timeout=30)
     finally:
         serve.kill()
+        if monitor is not None:
+            monitor.kill()      # a failed test leaves no monitor behind
     assert serve.returncode == 0, s_err
     assert "commands on tcp://127.0.0.1:" in s_out
     assert response.n_samples == drive.n_samples and np.std(response.column("z1")) > 0.1
