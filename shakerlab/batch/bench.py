@@ -216,7 +216,7 @@ def bench_batch(quick: bool = False) -> dict[str, Any]:
     import numpy as np
 
     backend, seconds, iterations, report = ("model", 10.0, 3, False) if quick else ("sim", 10.0, 3, False)
-    n = 4
+    n = 4 if quick else 8     # a programme has tens of jobs: fixed costs weigh less over 8
     rows: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="shakerlab-bench-batch-") as tmp:
         folder = Path(tmp)
