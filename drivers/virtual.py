@@ -134,10 +134,9 @@ def send_frame(network: Any, cob_id: int, data: bytes) -> None:
         network.bus.send(msg)
 
 
-def run_paced(stop: threading.Event, period: float, tick: Callable[[], None],
-              stalled: Callable[[], None]) -> None:
-    """A virtual device's own clock: ``tick()`` once per ``period`` (s) on absolute
-    deadlines until ``stop`` is set; ``stalled()`` each time the simulation fell behind.
+def run_paced(stop: threading.Event, physics: VirtualPhysics, tick: Callable[[], None]) -> None:
+    """A virtual device's own clock: ``tick()`` under ``physics.lock`` once per sample period
+    of ``physics``, on absolute deadlines, until ``stop`` is set.
 
     Sleeps, never spins (a spinning thread holds the GIL from every other one). When the
     simulation falls more than :data:`STALL_RESYNC` periods behind (a real device would
@@ -146,17 +145,18 @@ def run_paced(stop: threading.Event, period: float, tick: Callable[[], None],
     from shakerlab.drivers.streaming import realtime_priority
 
     realtime_priority(20)       # the devices' own clock: above the host's transmitter
+    period = 1.0 / physics.sample_rate
     nxt = time.monotonic()
     while not stop.is_set():
         now = time.monotonic()
         if now < nxt:
             time.sleep(nxt - now)
             continue
-        tick()
+        with physics.lock:
+            tick()
         nxt += period
         if time.monotonic() - nxt > STALL_RESYNC * period:
             nxt = time.monotonic() + period
-            stalled()
 
 
 def check_clock(clock: str) -> str:

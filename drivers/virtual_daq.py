@@ -93,9 +93,6 @@ class VirtualDaq:
         self.watchdog_time: float | None = None
         self.watchdog_silence: float | None = None    #: s of host silence when the watchdog acted
         self.parser = dq.FrameParser()
-        self.frames_sent = 0
-        self.stalls = 0
-        self.tick_times: list[float] | None = None
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         self.port = os.ttyname(self._slave)
@@ -312,8 +309,6 @@ class VirtualDaq:
     def _emit(self, response: FloatArray, outputs: NDArray[np.int64]) -> None:
         seq = self.seq
         self.seq += 1
-        if self.tick_times is not None:
-            self.tick_times.append(time.monotonic())
         ins = np.rint(np.asarray(response, dtype=float) / self.in_lsb).astype(np.int64)
         frame = dq.encode_data(seq, self._timestamp(), int(self.status), len(self.fifo), self.out_index,
                                ins, outputs)
@@ -324,30 +319,27 @@ class VirtualDaq:
             b[len(b) // 2] ^= 0x5A
             frame = bytes(b)
         self._write(frame)
-        self.frames_sent += 1
         if seq in self.duplicate:
             self._write(frame)
 
     def _paced_loop(self) -> None:
-        run_paced(self._stop, 1.0 / self.physics.sample_rate, self._paced_tick, self._stalled)
-
-    def _stalled(self) -> None:
-        self.stalls += 1
+        run_paced(self._stop, self.physics, self._paced_tick)
 
     def _paced_tick(self) -> None:
-        with self.physics.lock:
-                if self.running and self.clock_source == dq.Clock.INTERNAL:
-                    if (self.watchdog > 0 and self.streaming and not self.status & dq.Status.WATCHDOG
-                            and self.physics.time - self.last_host_frame > self.watchdog):
-                        # rig time, as for the valves' deadlines
-                        self.watchdog_time = self.physics.time
-                        self.watchdog_silence = self.watchdog_time - self.last_host_frame
-                        self.status |= dq.Status.WATCHDOG
-                        self._event(dq.Event.WATCHDOG)
-                        self.fifo.clear()
-                        self.streaming = False
-                        self._start_ramp()
-                    self._internal_tick()
+        """One sample of the internal clock (``physics.lock`` held); the host watchdog first."""
+        if not (self.running and self.clock_source == dq.Clock.INTERNAL):
+            return
+        if (self.watchdog > 0 and self.streaming and not self.status & dq.Status.WATCHDOG
+                and self.physics.time - self.last_host_frame > self.watchdog):
+            # rig time, as for the valves' deadlines
+            self.watchdog_time = self.physics.time
+            self.watchdog_silence = self.watchdog_time - self.last_host_frame
+            self.status |= dq.Status.WATCHDOG
+            self._event(dq.Event.WATCHDOG)
+            self.fifo.clear()
+            self.streaming = False
+            self._start_ramp()
+        self._internal_tick()
 
 
 def start_virtual_daq(rig: Rig, *, payload: str | None, seed: int, clock: str,

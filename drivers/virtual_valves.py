@@ -360,13 +360,10 @@ class VirtualValveNetwork:
         self.nodes = [VirtualValveNode(self, nid, leg) for leg, nid in enumerate(ids)]
         self.network: Any = None
         self.syncs = 0
-        self._last_sync_wall = 0.0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_response: FloatArray | None = None
         self._rx_realtime = False
-        self.ticks = 0
-        self.stalls = 0             #: paced: times this simulation fell behind and rig time paused
 
     # -------------------------------------------------------------- lifecycle
     def now(self) -> float:
@@ -401,7 +398,6 @@ class VirtualValveNetwork:
                 node.local.nmt._state = c4.NMT_STATE_PREOPERATIONAL
                 self.send(c4.HEARTBEAT_BASE + node.id, b"\x00")      # boot-up
         if self.clock == PACED:
-            self._last_sync_wall = time.monotonic()
             self._thread = threading.Thread(target=self._clock_loop, name="shakerlab-virtual-valves", daemon=True)
             self._thread.start()
         return self
@@ -482,7 +478,6 @@ class VirtualValveNetwork:
         counter = data[0] if len(data) else 0
         with self.physics.lock:
             self.syncs += 1
-            self._last_sync_wall = time.monotonic()
             now = self.now()
             if self.clock == LOCKSTEP:
                 # rig time is the SYNC count: latch, one sample of physics, sample it
@@ -515,12 +510,4 @@ class VirtualValveNetwork:
 
     def _clock_loop(self) -> None:
         """Paced: the devices' clock -- one physics sample per period on absolute deadlines."""
-        run_paced(self._stop, 1.0 / self.physics.sample_rate, self._paced_tick, self._stalled)
-
-    def _stalled(self) -> None:
-        self.stalls += 1
-
-    def _paced_tick(self) -> None:
-        with self.physics.lock:
-            self._tick()
-            self.ticks += 1
+        run_paced(self._stop, self.physics, self._tick)

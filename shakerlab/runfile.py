@@ -70,6 +70,8 @@ from shakerlab.io.h5group import read_history, write_history
 from shakerlab.jsonio import json_default
 
 if TYPE_CHECKING:
+    import h5py
+
     from shakerlab.rig import Rig
     from shakerlab.signals import TimeHistory
     from shakerlab.twr.frf import FRF
@@ -254,20 +256,9 @@ class RunFile:
 
     # ------------------------------------------------------------ reading
     def _check(self) -> None:
-        import h5py
-
-        if not self.path.exists():
-            raise RunFileError(f"{self.path}: run file not found")
-        try:
-            with h5py.File(self.path, "r") as fh:
-                fmt = fh.attrs.get("format")
-        except OSError as exc:
-            raise RunFileError(f"{self.path}: not a readable HDF5 file ({exc})") from None
-        if fmt != FORMAT_NAME:
-            raise RunFileError(f"{self.path}: not a shakerlab run file (format {fmt!r})")
-        if self.format_version() not in READABLE_VERSIONS:
-            raise RunFileError(f"{self.path}: run file format version {self.format_version()} is not "
-                               f"one this shakerlab reads ({', '.join(map(str, READABLE_VERSIONS))})")
+        """Raise :class:`RunFileError` unless the path is a run file this version reads."""
+        with self._read():
+            pass
 
     def format_version(self) -> int:
         import h5py
@@ -277,10 +268,23 @@ class RunFile:
 
     @contextlib.contextmanager
     def _read(self) -> Iterator[Any]:
+        """The run file open read-only, its format and version checked in the same open."""
         import h5py
 
-        self._check()
-        with h5py.File(self.path, "r") as fh:
+        if not self.path.exists():
+            raise RunFileError(f"{self.path}: run file not found")
+        try:
+            fh = h5py.File(self.path, "r")
+        except OSError as exc:
+            raise RunFileError(f"{self.path}: not a readable HDF5 file ({exc})") from None
+        with fh:
+            fmt = fh.attrs.get("format")
+            if fmt != FORMAT_NAME:
+                raise RunFileError(f"{self.path}: not a shakerlab run file (format {fmt!r})")
+            version = int(fh.attrs.get("format_version", 0))
+            if version not in READABLE_VERSIONS:
+                raise RunFileError(f"{self.path}: run file format version {version} is not "
+                                   f"one this shakerlab reads ({', '.join(map(str, READABLE_VERSIONS))})")
             yield fh
 
     def attrs(self) -> dict[str, Any]:
@@ -317,11 +321,23 @@ class RunFile:
         from shakerlab.twr.frf import FRF
 
         with self._read() as fh:
-            if "identification" not in fh:
-                raise RunFileError(f"{self.path}: holds no identification")
-            g = fh["identification"]
+            g = self._identification_group(fh)
             return (read_history(g["excitation"]), read_history(g["response"]),
                     FRF.from_hdf5_group(g["frf"]), json.loads(g.attrs["json"]))
+
+    def identification_model(self) -> tuple[FRF, dict[str, Any]]:
+        """``(frf, summary)`` of the identification, without its excitation and response
+        records (most of a run file's bytes)."""
+        from shakerlab.twr.frf import FRF
+
+        with self._read() as fh:
+            g = self._identification_group(fh)
+            return FRF.from_hdf5_group(g["frf"]), json.loads(g.attrs["json"])
+
+    def _identification_group(self, fh: h5py.File) -> h5py.Group:
+        if "identification" not in fh:
+            raise RunFileError(f"{self.path}: holds no identification")
+        return fh["identification"]
 
     def iteration_indices(self) -> list[int]:
         """Indices of the complete iterations, ascending."""

@@ -270,7 +270,7 @@ def load_identification(session: Session, run: RunFile) -> Replication:
     from shakerlab.twr.records import NoiseFloor
 
     rep = session.replication()
-    _exc, _resp, frf, summary = run.identification()
+    frf, summary = run.identification_model()
     rep.use_model(frf)
     if summary.get("noise"):
         rep.noise = NoiseFloor.from_dict(summary["noise"])

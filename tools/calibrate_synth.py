@@ -457,19 +457,19 @@ def calibrate(numerals: list[str], seed: int = 1,
             prob = DofProblem(ensemble, d, target, cond)  # type: ignore[arg-type]
             # the fast search's approximation can mislead the polish into a poor local
             # minimum: restart from fresh points until the exact records meet the targets
-            best: tuple[float, np.ndarray] | None = None
+            best: tuple[float, np.ndarray, tuple[np.ndarray, float, float]] | None = None
             for _attempt in range(RESTARTS):
-                z = prob.solve(rng)
-                prob.exact = True
+                z = prob.solve(rng)          # ends on the exact records (prob.exact)
+                evaluation = prob.evaluate(z)
                 cost = prob.cost(z)
                 if best is None or cost < best[0]:
-                    best = (cost, z)
-                errors, _ratio, excess = prob.evaluate(best[1])
+                    best = (cost, z, evaluation)
+                errors, _ratio, excess = best[2]
                 if float(np.max(np.abs(errors))) < GOOD_ENOUGH and excess < 0.01:
                     break
             assert best is not None
             lv = prob.levels(best[1])
-            _print_worst(c, prob, lv, prob.evaluate(best[1])[2])
+            _print_worst(c, prob, lv, best[2][2])
             rows.append(lv)
         table[c] = tuple(rows)
     return table

@@ -57,11 +57,12 @@ def identify(rep: Replication) -> Identification:
         compute_time += time.perf_counter() - t0
         drives, responses, resp_space = [], [], []
         for legs, _ in records:
+            drive = rep._leg_history(legs)
             t1 = time.perf_counter()
-            resp = rep.backend.play(rep._leg_history(legs))
+            resp = rep.backend.play(drive)
             play_time += time.perf_counter() - t1
             played += legs.shape[0] / rep.fs
-            drives.append(rep._leg_history(legs))
+            drives.append(drive)
             responses.append(resp)
             resp_space.append(rep.space.responses(
                 np.column_stack([resp.column(n) for n in rep.rig.response_names])))
@@ -114,10 +115,11 @@ def design_excitation(
     density = shaped_density(s_tt, hinv)                  # (n_f, n_in) on the Welch grid
     seed = io.phase_seed + 7919 * step
     n_in = len(rep.space.drive_names)
-    if io.kind == "multisine":
-        def dens(f: FloatArray) -> FloatArray:
-            return np.column_stack([np.interp(f, f_psd, density[:, i]) for i in range(n_in)])
 
+    def dens(f: FloatArray) -> FloatArray:
+        return np.column_stack([np.interp(f, f_psd, density[:, i]) for i in range(n_in)])
+
+    if io.kind == "multisine":
         design: Any = orthogonal_multisine(
             n_in, sample_rate=rep.fs, period=io.period, band=band, density=dens,
             n_realisations=io.n_realisations, n_periods=io.n_periods, settle=io.settle,
@@ -132,9 +134,6 @@ def design_excitation(
         raw = list(design.signals())
     else:
         n = int(round(io.duration * rep.fs))
-        def dens(f: FloatArray) -> FloatArray:
-            return np.column_stack([np.interp(f, f_psd, density[:, i]) for i in range(n_in)])
-
         x = band_limited_noise(n, n_in, sample_rate=rep.fs, band=band, density=dens,
                                fade=io.fade, seed=seed)
         f_n = np.asarray(np.fft.rfftfreq(n, 1.0 / rep.fs), dtype=np.float64)

@@ -94,6 +94,7 @@ from shakerlab.twr.update import (
     correct_drive,
     correction,
     moving_sum,
+    pooled_solve,
     return_to_rest,
     secant_update,
 )
@@ -665,14 +666,8 @@ class Replication:
         base = self._model_on(self.model, self.line_frequencies)
         a = sum(d[:, :, None] * d.conj()[:, None, :] for d, _ in self._pairs)
         b = sum(r[:, :, None] * d.conj()[:, None, :] for d, r in self._pairs)
-        a_sum = moving_sum(np.asarray(a), self.options.update_lines)
-        b_sum = moving_sum(np.asarray(b), self.options.update_lines)
-        n_d = a_sum.shape[1]
-        lam = self.options.update_regularisation * np.einsum("fii->f", a_sum).real / n_d
-        lam = np.maximum(lam, np.finfo(float).tiny)
-        rhs = b_sum + lam[:, None, None] * base
-        a_reg = a_sum + lam[:, None, None] * np.eye(n_d)[None]
-        return np.linalg.solve(a_reg.transpose(0, 2, 1), rhs.transpose(0, 2, 1)).transpose(0, 2, 1)
+        return pooled_solve(np.asarray(a), np.asarray(b), half_width=self.options.update_lines,
+                            regularisation=self.options.update_regularisation, prior=base)
 
     def _band_power(self, error: FloatArray) -> FloatArray:
         """``(n_lines,)`` weighted error power summed over the channels and over a band of

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -15,12 +15,7 @@ from shakerlab.errors import ReplicationError
 from shakerlab.twr.indicators import DEFAULT_BAND, StopCriteria
 from shakerlab.twr.space import SPACES
 
-if TYPE_CHECKING:
-
-    pass
-
 FloatArray = NDArray[np.float64]
-ComplexArray = NDArray[np.complex128]
 
 
 Gain = float | Sequence[float] | Callable[[FloatArray], ArrayLike]

@@ -48,6 +48,7 @@ from numpy.typing import NDArray
 
 from shakerlab.errors import ShakerlabError
 from shakerlab.kinematics import DOF_NAMES
+from shakerlab.windows import half_cosine_window
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
@@ -243,11 +244,8 @@ def _shaped(rng: np.random.Generator, n: int, fs: float, fc: float, zeta: float,
 
 
 def _fade(n: int, fs: float) -> FloatArray:
-    k = int(fs)
-    w = np.ones(n)
-    ramp = 0.5 * (1 - np.cos(np.pi * np.arange(k) / k))
-    w[:k], w[-k:] = ramp, ramp[::-1]
-    return w
+    """One second's half-cosine fade-in and fade-out (:func:`shakerlab.windows.half_cosine_window`)."""
+    return half_cosine_window(n, int(fs))
 
 
 def _history(data: FloatArray, fs: float, description: str) -> TimeHistory:

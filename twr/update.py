@@ -7,17 +7,12 @@ arrays; :class:`~shakerlab.twr.iteration.Replication` applies them."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.fft
 from numpy.typing import NDArray
 
 from shakerlab.errors import ReplicationError
-
-if TYPE_CHECKING:
-
-    pass
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -180,15 +175,31 @@ def secant_update(
     res = np.asarray(delta_response) - np.einsum("frd,fd->fr", h, d)
     a = d[:, :, None] * d.conj()[:, None, :]            # (L, nd, nd) = dD dD^H
     b = res[:, :, None] * d.conj()[:, None, :]          # (L, nr, nd) = res dD^H
+    return h + pooled_solve(a, b, half_width=half_width, regularisation=regularisation)
+
+
+def pooled_solve(a: ComplexArray, b: ComplexArray, *, half_width: int, regularisation: float,
+                 prior: ComplexArray | None = None) -> ComplexArray:
+    """The regularised local least squares of the secant update and of the re-estimation:
+    ``X`` with ``X (A + lambda I) = B + lambda prior`` at each line, ``A`` and ``B`` summed
+    over the ``2 half_width + 1`` neighbouring lines (:func:`moving_sum`), ``lambda`` =
+    ``regularisation`` times the mean diagonal of ``A`` there (``prior`` None: 0).
+
+    Args:
+        a: ``(n_lines, n_drive, n_drive)`` drive outer products ``D D^H``.
+        b: ``(n_lines, n_resp, n_drive)`` response-drive products ``R D^H``.
+        prior: ``(n_lines, n_resp, n_drive)`` what ``X`` is pulled to where the drives
+            did not move.
+    """
     a_sum = moving_sum(a, half_width)
     b_sum = moving_sum(b, half_width)
-    n_d = d.shape[1]
+    n_d = a_sum.shape[1]
     lam = regularisation * np.einsum("fii->f", a_sum).real / n_d
     lam = np.maximum(lam, np.finfo(float).tiny)
+    rhs = b_sum if prior is None else b_sum + lam[:, None, None] * prior
     a_reg = a_sum + lam[:, None, None] * np.eye(n_d)[None]
-    # dH a_reg = b_sum  ->  a_reg^T dH^T = b_sum^T
-    dh = np.linalg.solve(a_reg.transpose(0, 2, 1), b_sum.transpose(0, 2, 1)).transpose(0, 2, 1)
-    return h + dh
+    # X a_reg = rhs  ->  a_reg^T X^T = rhs^T
+    return np.asarray(np.linalg.solve(a_reg.transpose(0, 2, 1), rhs.transpose(0, 2, 1)).transpose(0, 2, 1))
 
 
 def moving_sum(a: np.ndarray, half_width: int) -> np.ndarray:

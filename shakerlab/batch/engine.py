@@ -195,13 +195,14 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
         with warnings.catch_warnings():
             # the dashboard's port taken (another cluster runs): Dask takes another, printed below
             warnings.filterwarnings("ignore", message="Port .* is already in use", category=UserWarning)
+            bokeh = _has_bokeh()
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=DASHBOARD_ADDRESS if _has_bokeh() else None,
+                                   dashboard_address=DASHBOARD_ADDRESS if bokeh else None,
                                    silence_logs=logging.ERROR)
         try:
             client = Client(cluster)
             try:
-                dashboard = str(cluster.dashboard_link) if _has_bokeh() and cluster.dashboard_link else None
+                dashboard = str(cluster.dashboard_link) if bokeh and cluster.dashboard_link else None
                 yield client, ClusterInfo(str(cluster.scheduler_address), n, dashboard, local=True)
             finally:
                 client.close()

@@ -313,7 +313,7 @@ def io_counters() -> tuple[float, float]:
 
         io = psutil.Process().io_counters()
         return float(io.read_chars), float(io.write_chars)
-    except (ImportError, AttributeError, OSError):
+    except (AttributeError, OSError):     # a platform without per-process I/O counters
         return 0.0, 0.0
 
 

@@ -78,7 +78,7 @@ def _payloads(args: argparse.Namespace) -> list[str | None]:
     known = payload_names()
     for p in payloads:
         if p is not None and p not in known:
-            raise BatchError(f"--payload {p}: unknown payload (known: rigid, {', '.join(known)})")
+            raise BatchError(f"--payload {p}: unknown payload (known: {', '.join(known)})")
     return payloads
 
 

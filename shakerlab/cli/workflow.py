@@ -170,7 +170,7 @@ def identify_command(args: argparse.Namespace) -> int:
     with session.backend:
         run = start_run(Path(args.out), session, _settings(args, rig))
         identify(session, run, rep)
-    summary = run.identification()[3]
+    summary = run.identification_model()[1]
     session.progress.console.print(f"identification written to {args.out}")
     write_json(args.json, summary)
     return 0

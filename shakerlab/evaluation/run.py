@@ -39,6 +39,7 @@ from shakerlab.evaluation.results import ComfortComparison, compare_comfort
 from shakerlab.evaluation.transmissibility import Peak, Transmissibility, transmissibility
 from shakerlab.progress import Progress
 from shakerlab.signals import Channel, TimeHistory
+from shakerlab.windows import half_cosine_window
 
 if TYPE_CHECKING:
     from shakerlab.drivers.base import RigInterface
@@ -177,12 +178,8 @@ def vertical_excitation(
     disp_spec = np.zeros_like(spec)
     disp_spec[inband] = -spec[inband] / (2.0 * np.pi * f[inband]) ** 2
     z = np.fft.irfft(disp_spec, n) * scale
-    m = int(round(fade * fs))
-    w = np.ones(n)
-    ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(m) / m)
-    w[:m], w[n - m:] = ramp, ramp[::-1]
     poses = np.zeros((n, 6))
-    poses[:, 2] = z * w
+    poses[:, 2] = z * half_cosine_window(n, int(round(fade * fs)))
     return poses
 
 
