@@ -32,6 +32,17 @@ def parse_tcp_endpoint(endpoint: str) -> tuple[str, str]:
     return m["host"].strip("[]"), ("*" if port in ("*", "0") else port)
 
 
+def is_loopback_host(host: str) -> bool:
+    """True for a loopback IP literal (127.0.0.0/8, ::1) or ``localhost`` (any case); no name
+    is resolved (that could reach DNS)."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 def is_loopback_endpoint(endpoint: str) -> bool:
     """True when binding ``endpoint`` exposes nothing beyond this host.
 
@@ -42,12 +53,7 @@ def is_loopback_endpoint(endpoint: str) -> bool:
     if endpoint.startswith(("ipc://", "inproc://")):
         return True
     host, _ = parse_tcp_endpoint(endpoint)
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+    return is_loopback_host(host)
 
 
 def default_telemetry_bind(bind: str) -> str:

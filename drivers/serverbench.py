@@ -1,4 +1,4 @@
-"""Loopback figures of the rig server (``shakerlab bench``, drivers area)."""
+"""Loopback figures of the rig server (``shakerlab bench --only server``)."""
 
 from __future__ import annotations
 
@@ -14,11 +14,13 @@ from shakerlab.drivers.server import RigServer, supervised
 def bench_server(*, quick: bool = True) -> dict[str, Any]:
     """Loopback figures of a ``sim``-backed server: request latency, transfer, telemetry rate.
 
-    Returns a dict: ``drive_seconds``; ``remote_play_s`` / ``local_play_s`` (wall time of
-    one unpaced play of that drive through ``remote`` and in process); ``transfer_mb_s``
-    (drive upload plus response fetch, MB of float64 payload per s of the remote play);
+    Returns bench rows (:mod:`shakerlab.cli.bench`): ``drive_seconds``; ``remote_play_s`` /
+    ``local_play_s`` (wall time of one unpaced play of that drive through ``remote`` and in
+    process) and ``remote_overhead`` (their ratio); ``transfer_mb_s`` (drive upload plus
+    response fetch, MB of float64 payload per s of the remote play);
     ``status_rtt_median_ms`` / ``status_rtt_p99_ms`` (round trips of ``status`` while a
-    paced play runs) and ``telemetry_rate_hz`` (messages received per s meanwhile).
+    paced play runs) and ``telemetry_rate_hz`` (messages received per s meanwhile, against
+    the server's configured rate).
     """
     from shakerlab.drivers import open_backend
     from shakerlab.drivers.remote import RemoteBackend, RigClient, TelemetrySubscriber
@@ -45,6 +47,7 @@ def bench_server(*, quick: bool = True) -> dict[str, Any]:
     with RigServer(supervised(open_backend("sim", rig, seed=0)), bind="tcp://127.0.0.1:*") as server, \
             RemoteBackend(rig, connect=server.endpoint) as remote:
         remote.arm()
+        remote.play(faded(0.5))  # the same warm-up as the local play's
         t0 = time.perf_counter()
         remote.play(drive)
         out["remote_play_s"] = time.perf_counter() - t0
@@ -80,7 +83,16 @@ def bench_server(*, quick: bool = True) -> dict[str, Any]:
             time.sleep(0.005)
         elapsed = time.perf_counter() - t0
         worker.join()
-    out["status_rtt_median_ms"] = 1e3 * float(np.median(rtt))
-    out["status_rtt_p99_ms"] = 1e3 * float(np.percentile(rtt, 99))
-    out["telemetry_rate_hz"] = count / elapsed
-    return out
+        rate = server.telemetry_rate
+    rate_seen = count / elapsed
+    return {
+        "drive_seconds": {"value": seconds, "unit": "s"},
+        "local_play_s": {"value": out["local_play_s"], "unit": "s"},
+        "remote_play_s": {"value": out["remote_play_s"], "unit": "s"},
+        "remote_overhead": {"value": out["remote_play_s"] / out["local_play_s"], "unit": "x"},
+        "transfer_mb_s": {"value": out["transfer_mb_s"], "unit": "MB/s"},
+        "status_rtt_median_ms": {"value": 1e3 * float(np.median(rtt)), "unit": "ms"},
+        "status_rtt_p99_ms": {"value": 1e3 * float(np.percentile(rtt, 99)), "unit": "ms"},
+        "telemetry_rate_hz": {"value": rate_seen, "unit": "Hz", "goal": f">= 0.9 x {rate:g}",
+                              "ok": rate_seen >= 0.9 * rate},
+    }

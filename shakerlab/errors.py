@@ -71,6 +71,23 @@ class ShakerlabError(Exception):
         return text if self.fix is None else f"{text} ({self.fix.words(spell)})"
 
 
+def one_line(exc: BaseException, spell: Callable[[str, object], str | None] | None = None) -> str:
+    """``exc`` as one line of text, for a status line, a log, a report note or a JSON field.
+
+    A shakerlab error is its message with the fix spelled by ``spell`` (an interface's
+    words, :meth:`ShakerlabError.explain`); an OS error is ``file: reason``; anything else
+    is prefixed with its type, which then says what happened. Whitespace (a multi-line
+    message) collapses to single spaces.
+    """
+    if isinstance(exc, ShakerlabError):
+        text = exc.explain(spell)
+    elif isinstance(exc, OSError) and exc.strerror:
+        text = f"{exc.filename}: {exc.strerror}" if exc.filename is not None else exc.strerror
+    else:
+        text = f"{type(exc).__name__}: {exc}"
+    return " ".join(text.split()) or type(exc).__name__
+
+
 class RigFileError(ShakerlabError, ValueError):
     """A rig definition file is missing, malformed or describes a non-physical rig."""
 

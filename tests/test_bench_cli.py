@@ -33,3 +33,16 @@ def test_an_area_that_cannot_run_loses_nothing_else(tmp_path: Path, monkeypatch:
     # the area that ran is all there: 65 536 poses through the inverse kinematics, in ms
     ik = doc["sections"]["kinematics"]
     assert any(0.0 < float(m["value"]) < 10_000.0 for k, m in ik.items() if "inverse" in k)
+
+
+def test_every_area_names_a_function_that_takes_quick() -> None:
+    """Each registered area resolves to a callable with a keyword ``quick`` (so that
+    ``--only AREA`` cannot fail on a typo in the registry)."""
+    import importlib
+    import inspect
+
+    for area, ref in bench.BENCHMARKS.items():
+        module_name, _, func_name = ref.partition(":")
+        func = getattr(importlib.import_module(module_name), func_name)
+        assert callable(func), area
+        assert "quick" in inspect.signature(func).parameters, area

@@ -11,6 +11,7 @@ import pytest
 import zmq
 import zmq.auth
 
+from shakerlab.drivers.endpoints import is_loopback_host
 from shakerlab.drivers.keys import AllowList, generate_keypair, load_public_key, load_secret_key
 from shakerlab.drivers.protocol import (
     MAX_ARRAY_BYTES,
@@ -129,6 +130,18 @@ def test_telemetry_roundtrip() -> None:
 ])
 def test_loopback_classification(endpoint: str, loopback: bool) -> None:
     assert is_loopback_endpoint(endpoint) is loopback
+
+
+@pytest.mark.parametrize(("host", "loopback"), [
+    ("127.0.0.1", True), ("127.9.9.9", True), ("::1", True), ("localhost", True), ("LocalHost", True),
+    ("0.0.0.0", False), ("::", False), ("10.0.0.1", False), ("localhost.example.org", False), ("", False),
+])
+def test_the_console_and_the_server_share_one_loopback_rule(host: str, loopback: bool) -> None:
+    """The console's Host check and bind refusal use the rig server's rule (one function)."""
+    from shakerlab.console import app
+
+    assert is_loopback_host(host) is loopback
+    assert app.is_loopback_host is is_loopback_host
 
 
 @pytest.mark.parametrize("endpoint", ["udp://127.0.0.1:5", "tcp://127.0.0.1", "tcp://127.0.0.1:99999",

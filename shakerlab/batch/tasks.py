@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from shakerlab import errors
 from shakerlab.batch.catalogue import make_row
 from shakerlab.batch.envelope import TargetSurvey, envelope_target, survey
 from shakerlab.batch.plan import (
@@ -113,13 +114,7 @@ def one_line(exc: BaseException) -> str:
     """An exception as one line, options in the command line's words (``--resample``)."""
     from shakerlab.cli import cli_spelling
 
-    if isinstance(exc, ShakerlabError):
-        text = exc.explain(cli_spelling)
-    elif isinstance(exc, OSError) and exc.strerror:
-        text = f"{exc.filename}: {exc.strerror}" if exc.filename else exc.strerror
-    else:
-        text = f"{type(exc).__name__}: {exc}"
-    return " ".join(text.split())
+    return errors.one_line(exc, cli_spelling)
 
 
 def digest(data: Any) -> str:

@@ -21,7 +21,7 @@ import sys
 from collections.abc import Sequence
 
 from shakerlab import __version__
-from shakerlab.errors import ShakerlabError
+from shakerlab.errors import ShakerlabError, one_line
 
 #: command modules, in the order their commands appear in ``--help``
 COMMAND_MODULES: tuple[str, ...] = (
@@ -77,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ShakerlabError, OSError) as exc:
         if os.environ.get("SHAKERLAB_DEBUG"):
             raise
-        print(f"shakerlab: error: {_one_line(exc)}", file=sys.stderr)
+        print(f"shakerlab: error: {one_line(exc, cli_spelling)}", file=sys.stderr)
         return 2
 
 
@@ -102,13 +102,6 @@ def cli_spelling(option: str, value: object) -> str | None:
     if isinstance(value, (tuple, list)):
         return " ".join([flag, *(f"{v:g}" if isinstance(v, float) else str(v) for v in value)])
     return f"{flag} {value}"
-
-
-def _one_line(exc: BaseException) -> str:
-    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
-        return f"{exc.filename}: {exc.strerror}"
-    text = exc.explain(cli_spelling) if isinstance(exc, ShakerlabError) else str(exc)
-    return " ".join(text.split())
 
 
 if __name__ == "__main__":  # pragma: no cover

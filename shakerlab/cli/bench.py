@@ -21,6 +21,7 @@ BENCHMARKS: dict[str, str] = {
     "twr": "shakerlab.twr.bench:bench_twr",
     "robustness": "shakerlab.twr.robustness:bench_robustness",
     "drivers": "shakerlab.drivers.bench:bench_drivers",
+    "server": "shakerlab.drivers.serverbench:bench_server",
     "evaluation": "shakerlab.evaluation.bench:bench_evaluation",
     "batch": "shakerlab.batch.bench:bench_batch",
     "console": "shakerlab.console.bench:bench_console",

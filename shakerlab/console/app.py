@@ -30,7 +30,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import http.cookies
-import ipaddress
 import logging
 import secrets
 import threading
@@ -49,6 +48,7 @@ from shakerlab.console.protocol import (
     reply,
 )
 from shakerlab.console.session import ConsoleSession
+from shakerlab.drivers.endpoints import is_loopback_host
 from shakerlab.errors import ShakerlabError
 
 log = logging.getLogger("shakerlab.console")
@@ -75,16 +75,6 @@ def parse_http(value: str) -> tuple[str, int]:
     return host.strip("[]"), int(port)
 
 
-def is_loopback(host: str) -> bool:
-    """True for a loopback literal (127.0.0.0/8, ::1) or ``localhost``; no name is resolved."""
-    if host.lower() == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 def read_token(path: str | Path) -> str:
     """The token in a token file (its first line, at least 16 characters)."""
     try:
@@ -101,7 +91,7 @@ def read_token(path: str | Path) -> str:
 
 def check_bind(host: str, token: str | None) -> None:
     """Refuse a bind beyond loopback without a token."""
-    if not is_loopback(host) and token is None:
+    if not is_loopback_host(host) and token is None:
         raise ConsoleConfigError(
             f"refusing to serve the console on {host}: it is not a loopback address and no token is "
             "given; bind 127.0.0.1 (the default), or give --token-file F (every page and WebSocket "
@@ -416,7 +406,7 @@ class Guard:
             return
         headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope.get("headers", [])}
         host = headers.get("host", "")
-        if self.loopback and not is_loopback(_host_name(host)):
+        if self.loopback and not is_loopback_host(_host_name(host)):
             await _deny(kind, send, 403, f"host {host[:80]!r} is not this console's loopback address")
             return
         if self.token is not None:
@@ -508,7 +498,7 @@ class ConsoleServer:
 
     def _run(self, uvicorn: Any, sock: Any) -> None:
         self.session.start()
-        app = create_app(self.session, token=self.token, loopback=is_loopback(self.host))
+        app = create_app(self.session, token=self.token, loopback=is_loopback_host(self.host))
         config = uvicorn.Config(app, log_level="warning", access_log=False, ws="websockets-sansio",
                                 ws_max_size=1 << 16, ws_ping_interval=10.0, lifespan="on",
                                 timeout_graceful_shutdown=3)

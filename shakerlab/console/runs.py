@@ -22,9 +22,10 @@ from pathlib import Path
 from typing import Any
 
 from shakerlab.errors import ShakerlabError
+from shakerlab.io import FORMATS
 
-#: suffixes of the time-history formats :mod:`shakerlab.io` reads
-HISTORY_SUFFIXES = (".rsp", ".drv", ".tim", ".csv", ".h5", ".hdf5", ".mat")
+#: suffixes of the time-history formats :mod:`shakerlab.io` reads (its :data:`~shakerlab.io.FORMATS`)
+HISTORY_SUFFIXES: tuple[str, ...] = tuple(s for _module, suffixes in FORMATS.values() for s in suffixes)
 #: an uploaded file is refused above this size, bytes
 MAX_UPLOAD_BYTES = 256 * 1024 * 1024
 #: names the page may use: relative POSIX paths of these characters

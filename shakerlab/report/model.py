@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shakerlab.errors import ShakerlabError
+from shakerlab.errors import ShakerlabError, one_line
 from shakerlab.kinematics import DOF_NAMES
 from shakerlab.runfile import IterationRecord, RunFile, RunFileError
 from shakerlab.sensors import dof_from_sensors
@@ -119,14 +119,14 @@ def _load(path: Path) -> _Run:
         rig = rf.load_rig()
     except ShakerlabError as exc:  # a report must not fail on a rig file a newer version rejects
         rig = None
-        notes.append(f"The stored rig definition could not be loaded ({_one_line(exc)}); "
+        notes.append(f"The stored rig definition could not be loaded ({one_line(exc)}); "
                      "DOF views are left out.")
     ident = None
     if rf.has_identification():
         try:
             ident = rf.identification()
         except ShakerlabError as exc:
-            notes.append(f"The identification could not be read ({_one_line(exc)}).")
+            notes.append(f"The identification could not be read ({one_line(exc)}).")
     else:
         notes.append("The run file holds no identification: no FRF figures.")
     iterations = [_played(rf.iteration(k)) for k in rf.iteration_indices()]
@@ -260,5 +260,3 @@ def _maybe_select(h: TimeHistory | None) -> TimeHistory | None:
 
 
 
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__

@@ -12,9 +12,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shakerlab import comfort as cm
-from shakerlab.errors import ShakerlabError, SignalError
+from shakerlab.errors import ShakerlabError, SignalError, one_line
 from shakerlab.kinematics import DOF_NAMES, forward, home_lengths
-from shakerlab.report.model import _DOF_LABELS, _band_text, _one_line, _Played, _Run, _Spectra
+from shakerlab.report.model import _DOF_LABELS, _band_text, _Played, _Run, _Spectra
 from shakerlab.sensors import dof_from_sensors
 from shakerlab.signals import Channel, TimeHistory
 from shakerlab.twr.indicators import band_limit
@@ -145,7 +145,7 @@ def _frf_view(run: _Run) -> _FrfView | None:
         c_mult: FloatArray | None = c_mult_
     except ShakerlabError as exc:
         run.notes.append(f"Coherence could not be estimated from the identification data "
-                         f"({_one_line(exc)}).")
+                         f"({one_line(exc)}).")
     else:
         src = "Welch estimate (shakerlab.twr.estimate) from the identification excitation and response"
         if x_id is not excitation or y_id is not response:
@@ -269,7 +269,7 @@ def _comfort_table(run: _Run, dofs: _Spectra | None) -> _Comfort | None:
         ct = cm.dof_comfort(_band_limited(dofs.target, run.band) or dofs.target)
         cr = cm.dof_comfort(_band_limited(dofs.final, run.band) or dofs.final)
     except ShakerlabError as exc:
-        run.notes.append(f"Comfort values could not be computed ({_one_line(exc)}).")
+        run.notes.append(f"Comfort values could not be computed ({one_line(exc)}).")
         return None
     rows = []
     for d in DOF_NAMES:
