@@ -140,6 +140,14 @@ class RigInterface(ABC):
         sending; None when rig time does not run without the host (in-process simulation)."""
         return None
 
+    @property
+    def setpoint_step(self) -> float | FloatArray | None:
+        """m per count of the leg setpoints the controllers take (a scalar, or ``(6,)``
+        per leg), or None when setpoints reach the rig unrounded. The engine rounds its
+        drives onto this grid itself, with the error shaped out of the band
+        (:mod:`shakerlab.twr.setpoints`)."""
+        return None
+
     def _start_stream(self) -> None:
         """Called once before the first block of every stream or play (default: nothing)."""
         return None

@@ -249,6 +249,11 @@ class CanRig(RigInterface):
         """s until the valves act on their own when the host stops sending."""
         return self.rpdo_timeout
 
+    @property
+    def setpoint_step(self) -> FloatArray:
+        """m per count of each leg's setpoint object (its codec: the device's scale once open)."""
+        return np.array([c.lsb for c in self.codecs])
+
     # ============================================================ open / close
     def _open(self) -> None:
         try:

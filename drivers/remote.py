@@ -343,6 +343,19 @@ class RemoteBackend(RigInterface):
         self._stream_token: str | None = None
         self.server_info: dict[str, Any] = {}
 
+    @property
+    def setpoint_step(self) -> FloatArray | None:
+        """The server's backend's setpoint grid (its ``hello``), m per count for each leg; None
+        when it takes setpoints unrounded, or sends no usable grid."""
+        raw = self.server_info.get("rig", {}).get("setpoint_step") if isinstance(self.server_info, dict) else None
+        try:
+            step = np.asarray(raw, dtype=float)
+        except (TypeError, ValueError):
+            return None
+        if raw is None or step.shape != (len(self.rig.drive_names),) or not np.all(np.isfinite(step) & (step > 0)):
+            return None
+        return step
+
     # ------------------------------------------------------------------ connection
     def _open(self) -> None:
         client = RigClient(self.connect, timeout=self.timeout, **self._client_kw)

@@ -178,7 +178,14 @@ class _NetworkThread(_ServerBase):
                 "response_names": list(self.rig.response_names),
                 "response_channels": self.channels,
                 "half_stroke": env.half_stroke, "max_velocity": [float(v) for v in env.max_velocity],
-                "max_acceleration": env.max_acceleration}
+                "max_acceleration": env.max_acceleration, "setpoint_step": self._setpoint_step()}
+
+    def _setpoint_step(self) -> list[float] | None:
+        """The backend's setpoint grid, m per count for each leg (None: unrounded)."""
+        step = self.backend.setpoint_step
+        if step is None:
+            return None
+        return [float(v) for v in np.broadcast_to(np.asarray(step, dtype=float), (len(self.rig.drive_names),))]
 
     def _op_hello(self, req: Request, envelope: list[bytes], user: str) -> tuple[dict[str, Any], list[Any]]:
         from shakerlab import __version__

@@ -119,6 +119,10 @@ class SupervisedRig(RigInterface):
     def watchdog_timeout(self) -> float | None:
         return self.inner.watchdog_timeout
 
+    @property
+    def setpoint_step(self) -> float | FloatArray | None:
+        return self.inner.setpoint_step
+
     # ============================================================ primitives
     def _open(self) -> None:
         self.inner.open()

@@ -71,6 +71,10 @@ class _ProgressBackend(RigInterface):
     def watchdog_timeout(self) -> float | None:
         return self.inner.watchdog_timeout
 
+    @property
+    def setpoint_step(self) -> float | FloatArray | None:
+        return self.inner.setpoint_step
+
     def open(self) -> RigInterface:
         self.inner.open()
         return self

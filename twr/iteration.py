@@ -49,6 +49,12 @@ oil-column modes that the target's drive, its legs sliding, does not meet; such 
 predicts a correction's effect at 6-15 Hz several times too small, and corrections
 there diverge.
 
+Setpoints. The controllers take leg setpoints on a grid (16 bits over the stroke on the
+simulated rig: 3.8 um); a drive rounded plainly plays a new, white rounding error after
+every correction, which for the small DOFs of a target with one dominant axis is what
+stops the iteration. Every drive is therefore rounded by the engine onto the backend's
+grid with the error shaped out of the band (:mod:`.setpoints`, ``setpoint_shaping``).
+
 Floor and stop. The identification's multisine periods are one drive played again and
 again; their scatter is the noise of one play (:class:`NoiseFloor`). A channel whose
 noise over its target RMS (its floor) exceeds ``tolerance / floor_factor`` is judged
@@ -88,6 +94,7 @@ from shakerlab.twr.indicators import Indicators, band_limit, compute_indicators,
 from shakerlab.twr.inverse import band_window, pseudo_inverse
 from shakerlab.twr.options import REACH_CHECK_LEVEL, IdentificationOptions, ReplicationOptions
 from shakerlab.twr.records import Identification, IterationResult, NoiseFloor, Verification
+from shakerlab.twr.setpoints import on_grid
 from shakerlab.twr.space import Space, target_kind
 from shakerlab.twr.update import (
     ReturnToRest,
@@ -370,6 +377,17 @@ class Replication:
         assert self.play_window is not None
         return drive[idx] * self.play_window[:, None]
 
+    def _legs_of(self, drive: FloatArray) -> FloatArray:
+        """The leg setpoints (m, ``(n_played, 6)``) that play ``drive`` (iteration
+        coordinates): through the kinematics, then onto the backend's setpoint grid
+        (:attr:`RigInterface.setpoint_step`) with the rounding error shaped out of the band
+        (:mod:`.setpoints`), unless the backend takes setpoints unrounded."""
+        legs = self.space.legs(self._played(drive))
+        step = self.backend.setpoint_step
+        if step is None or self.options.setpoint_shaping == 0:
+            return legs
+        return on_grid(legs, step, order=self.options.setpoint_shaping)
+
     def _envelope_messages(self, legs: FloatArray) -> list[str]:
         """What in leg extensions ``legs`` (the played record) exceeds the rig file's envelope or
         supply flow, one phrase per limit, times in the target's time; empty when within."""
@@ -540,7 +558,7 @@ class Replication:
         zero = np.zeros((self.n_record, len(self.space.drive_names)))
         drive = correct_drive(zero, self._desired, self._hinv, self.lines, gain=self._gain,
                               taper=self.taper, rest=self._rest)
-        self._check_envelope(self.space.legs(self._played(drive)), "initial drive")
+        self._check_envelope(self._legs_of(drive), "initial drive")
         return drive
 
     def resume(self, drive: TimeHistory, *, iteration: int, response: TimeHistory | None = None) -> None:
@@ -719,7 +737,7 @@ class Replication:
                                 gain=self._gain * scale * self._line_scale[:, None],
                                 taper=self.taper, rest=self._rest)
             try:
-                self._check_envelope(self.space.legs(self._played(new)), "corrected drive")
+                self._check_envelope(self._legs_of(new), "corrected drive")
             except (ReplicationError, ShakerlabError) as exc:
                 last = str(exc)
                 scale *= 0.5
@@ -754,7 +772,7 @@ class Replication:
             drive = self._drive
             self._iteration += 1
             played = self._played(drive)
-            legs = self.space.legs(played)
+            legs = self._legs_of(drive)
             t1 = time.perf_counter()
             response = self.backend.play(self._leg_history(legs))
             play_time = time.perf_counter() - t1
@@ -793,7 +811,7 @@ class Replication:
         """The best drive so far, leg channels, as played."""
         if self._best is None:
             raise ReplicationError("no iteration has been played yet")
-        return self._leg_history(self.space.legs(self._played(self._best[2])))
+        return self._leg_history(self._legs_of(self._best[2]))
 
     @property
     def finished(self) -> str | None:

@@ -13,6 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from shakerlab.errors import ReplicationError
 from shakerlab.twr.indicators import DEFAULT_BAND, StopCriteria
+from shakerlab.twr.setpoints import MAX_ORDER
 from shakerlab.twr.space import SPACES
 
 FloatArray = NDArray[np.float64]
@@ -161,6 +162,11 @@ class ReplicationOptions:
             the best drive and lowers the gain in the bands whose weighted error grew
             by more than the divergence factor only, and keeps the progress made
             elsewhere. 0 reverts the whole drive and lowers the gain everywhere.
+        setpoint_shaping: order of the noise shaping with which every drive is rounded
+            onto the backend's setpoint grid before it is played or written
+            (:mod:`shakerlab.twr.setpoints`, :attr:`RigInterface.setpoint_step`: the
+            simulated controllers' ``controller.setpoint_bits`` over the stroke, a CAN
+            valve's position scale); 0 leaves the rounding to the controllers.
         identification: :class:`IdentificationOptions`.
         psd_bands, fatigue, comfort, wohler_exponent: indicator options.
     """
@@ -178,11 +184,12 @@ class ReplicationOptions:
     periodic: bool = False
     resample: bool = False
     model_update: str | None = "secant"
-    update_lines: int = 12
+    update_lines: int = 30
     update_regularisation: float = 0.1
     stop: StopCriteria = field(default_factory=StopCriteria)
     divergence_gain: float = 0.5
     guard_bandwidth: float = 1.0
+    setpoint_shaping: int = 2
     identification: IdentificationOptions = field(default_factory=IdentificationOptions)
     psd_bands: tuple[float, ...] | None = None
     fatigue: bool = True
@@ -218,6 +225,8 @@ class ReplicationOptions:
         _check(0 < self.divergence_gain < 1, "divergence_gain must lie in (0, 1)")
         _check(self.guard_bandwidth >= 0, "guard_bandwidth must be >= 0 Hz")
         _check(self.wohler_exponent > 0, "wohler_exponent must be > 0")
+        _check(self.setpoint_shaping in range(MAX_ORDER + 1),
+               f"setpoint_shaping {self.setpoint_shaping!r} must be an order 0..{MAX_ORDER}")
 
     @property
     def corrected_band(self) -> tuple[float, float]:
