@@ -110,22 +110,29 @@ def _as_poses(poses: ArrayLike) -> tuple[FloatArray, bool]:
     return p, single
 
 
+def _leg_vectors_by_axis(g: Geometry, p: FloatArray) -> FloatArray:
+    """Leg vectors ``(N, 3, 6)`` (axis, leg), m, of poses ``(N, 6)``."""
+    n = p.shape[0]
+    rot = rotation_matrix(p[:, 3:])
+    # R p_k for all poses as one (3N, 3) @ (3, 6) product: a batched (3, 3) @ (3, 6) matmul
+    # runs as N tiny products and takes ~2.5x as long
+    a = (rot.reshape(n * 3, 3) @ g.platform_joints.T).reshape(n, 3, 6)
+    a += (p[:, :3] + g.home_translation)[:, :, None]
+    a -= g.base_joints.T[None, :, :]
+    return a
+
+
 def leg_vectors(rig: Rig | Geometry, poses: ArrayLike) -> FloatArray:
     """Leg vectors (platform joint minus base joint) in the base frame, ``(N, 6, 3)`` m."""
-    g = _geometry(rig)
     p, _ = _as_poses(poses)
-    rot = rotation_matrix(p[:, 3:])
-    t = p[:, :3] + g.home_translation
-    # (N,3,6) = R (N,3,3) @ joints^T (3,6): batched matmul is far faster than einsum here
-    joints = np.matmul(rot, g.platform_joints.T)
-    joints += (t[:, :, None] - g.base_joints.T[None, :, :])
-    return joints.transpose(0, 2, 1)
+    return _leg_vectors_by_axis(_geometry(rig), p).transpose(0, 2, 1)
 
 
 def inverse(rig: Rig | Geometry, poses: ArrayLike) -> FloatArray:
     """Inverse kinematics: poses ``(N, 6)`` (or ``(6,)``) to leg lengths ``(N, 6)`` (or ``(6,)``), m."""
-    _, single = _as_poses(poses)
-    lengths = np.linalg.norm(leg_vectors(rig, poses), axis=-1)
+    p, single = _as_poses(poses)
+    a = _leg_vectors_by_axis(_geometry(rig), p)
+    lengths = np.sqrt(np.einsum("nik,nik->nk", a, a))
     return lengths[0] if single else lengths
 
 

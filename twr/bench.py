@@ -110,13 +110,16 @@ def bench_replication(
 
 
 def bench_compute(repeats: int = 5) -> dict[str, Any]:
-    """Time one drive correction (6 x 65 536 samples) and one H1 estimate (6 + 6 x 2^17)."""
+    """Time one drive correction (6 x 65 536 samples: the correction, the legs through the
+    kinematics and their rounding onto the setpoint grid) and one H1 estimate (6 + 6 x 2^17)."""
     from shakerlab import rig as rigfile
+    from shakerlab.drivers.cia408 import PositionCodec
     from shakerlab.signals import Channel, TimeHistory
     from shakerlab.simulator.linear import LinearPlant
     from shakerlab.twr.estimate import h1
     from shakerlab.twr.excitation import band_limited_noise
     from shakerlab.twr.iteration import Replication, correct_drive
+    from shakerlab.twr.setpoints import on_grid
 
     rig = rigfile.load()
     fs = rig.sample_rate
@@ -129,10 +132,13 @@ def bench_compute(repeats: int = 5) -> dict[str, Any]:
     error = rep._desired          # a full-size error record
     times = []
     assert rep._hinv is not None          # use_model computed the inverse
+    step = PositionCodec.for_rig(rig).lsb          # the simulated controllers' setpoint grid
+    on_grid(np.zeros((16, 6)), step)                 # compile the error-feedback loop first
     for _ in range(repeats):
         t0 = time.perf_counter()
-        correct_drive(drive, error, rep._hinv, rep.lines, gain=rep._gain, taper=rep.taper,
-                      rest=rep._rest)
+        new = correct_drive(drive, error, rep._hinv, rep.lines, gain=rep._gain, taper=rep.taper,
+                            rest=rep._rest)
+        on_grid(rep.space.legs(new), step, order=rep.options.setpoint_shaping)   # as played
         times.append(time.perf_counter() - t0)
     rng = np.random.default_rng(0)
     u = rng.standard_normal((2**17, 6))
