@@ -184,7 +184,7 @@ class ReplicationOptions:
     periodic: bool = False
     resample: bool = False
     model_update: str | None = "secant"
-    update_lines: int = 30
+    update_lines: int = 12
     update_regularisation: float = 0.1
     stop: StopCriteria = field(default_factory=StopCriteria)
     divergence_gain: float = 0.5
