@@ -347,7 +347,7 @@ class RemoteBackend(RigInterface):
     def setpoint_step(self) -> FloatArray | None:
         """The server's backend's setpoint grid (its ``hello``), m per count for each leg; None
         when it takes setpoints unrounded, or sends no usable grid."""
-        raw = self.server_info.get("rig", {}).get("setpoint_step") if isinstance(self.server_info, dict) else None
+        raw = self.server_info.get("rig", {}).get("setpoint_step")
         try:
             step = np.asarray(raw, dtype=float)
         except (TypeError, ValueError):

@@ -196,6 +196,9 @@ class Replication:
         self._gain_scale = 1.0
         self._line_scale = np.ones(self.lines.size)   # the local divergence guard's gain factors
         self._divergences = 0
+        #: (drive, its played leg setpoints) of the last drive taken to legs, so that the drive the
+        #: envelope check passed is played without going through the kinematics again
+        self._checked_legs: tuple[FloatArray, FloatArray] | None = None
         self._previous: tuple[ComplexArray, ComplexArray] | None = None      # (D, R) spectra on lines
         self._pairs: list[tuple[ComplexArray, ComplexArray]] = []
         self._finished: str | None = None
@@ -382,11 +385,15 @@ class Replication:
         coordinates): through the kinematics, then onto the backend's setpoint grid
         (:attr:`RigInterface.setpoint_step`) with the rounding error shaped out of the band
         (:mod:`.setpoints`), unless the backend takes setpoints unrounded."""
+        cached = self._checked_legs
+        if cached is not None and cached[0] is drive:
+            return cached[1]
         legs = self.space.legs(self._played(drive))
         step = self.backend.setpoint_step
-        if step is None or self.options.setpoint_shaping == 0:
-            return legs
-        return on_grid(legs, step, order=self.options.setpoint_shaping)
+        if step is not None and self.options.setpoint_shaping:
+            legs = on_grid(legs, step, order=self.options.setpoint_shaping)
+        self._checked_legs = (drive, legs)
+        return legs
 
     def _envelope_messages(self, legs: FloatArray) -> list[str]:
         """What in leg extensions ``legs`` (the played record) exceeds the rig file's envelope or
