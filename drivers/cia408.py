@@ -97,9 +97,12 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from shakerlab.rig import Rig
 
 # ------------------------------------------------------------------ object dictionary
 DEVICE_TYPE = 0x1000            #: U32; low word 408 (0x0198) for a CiA 408 device
@@ -379,9 +382,10 @@ class PositionCodec:
     bits: int = 16
 
     @classmethod
-    def for_rig(cls, rig: object, bits: int | None = None) -> PositionCodec:
-        b = int(bits if bits is not None else rig.controller.setpoint_bits)  # type: ignore[attr-defined]
-        return cls(float(rig.cylinder.stroke) / 2.0**b, b)  # type: ignore[attr-defined]
+    def for_rig(cls, rig: Rig, bits: int | None = None) -> PositionCodec:
+        if bits is None:
+            return cls(rig.setpoint_step, int(rig.controller.setpoint_bits))
+        return cls(float(rig.cylinder.stroke) / 2.0**bits, int(bits))
 
     @classmethod
     def from_unit(cls, unit: int, prefix: int, bits: int = 32) -> PositionCodec:

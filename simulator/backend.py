@@ -16,7 +16,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shakerlab.drivers.base import RigInterface
-from shakerlab.drivers.cia408 import PositionCodec
 from shakerlab.errors import SignalError
 from shakerlab.simulator.core import Simulator
 from shakerlab.simulator.model import S_PS
@@ -63,7 +62,7 @@ class SimulatorBackend(RigInterface):
     def setpoint_step(self) -> float:
         """m: the simulated controllers round setpoints to ``controller.setpoint_bits`` over the
         stroke (:mod:`.integrate`), the grid of the rig file's 16-bit valve profile."""
-        return PositionCodec.for_rig(self.rig).lsb
+        return self.rig.setpoint_step
 
     @property
     def response_names(self) -> tuple[str, ...]:

@@ -243,8 +243,8 @@ def build(rig: Rig, payload: SuspendedPayload | None, *, substeps: int = 1) -> A
     else:
         C[ig.C_HPA] = 1.0
     half = cyl.stroke / 2.0
-    C[ig.C_SPLSB] = 2.0 * half / 2.0**ctl.setpoint_bits
-    C[ig.C_FBLSB] = 2.0 * half / 2.0**ctl.feedback_bits
+    C[ig.C_SPLSB] = rig.setpoint_step
+    C[ig.C_FBLSB] = rig.feedback_step
     C[ig.C_SPMAX] = half
     C[ig.C_FBMAX] = half
     C[ig.C_DELAY] = ctl.delay_samples

@@ -102,3 +102,21 @@ def test_quantity_strings_and_bare_numbers_agree(tmp_path):
     text = sub(r'^rated_flow = "90 l/min"', "rated_flow = 0.0015")
     path, load = load_text(tmp_path, text)
     assert load().valve.rated_flow == pytest.approx(rigmod.load().valve.rated_flow)
+
+
+def test_one_setpoint_and_feedback_step_for_the_simulator_and_the_valve_codec():
+    """The controllers' count is the stroke over 2**bits (rig file: 0.3 m, 16 bits -> 4.578 um);
+    the simulated controllers, the simulator backend and the CiA 408 codec all use that one number."""
+    from shakerlab.drivers.cia408 import PositionCodec
+    from shakerlab.simulator import SimulatorBackend
+    from shakerlab.simulator import integrate as ig
+    from shakerlab.simulator.params import build
+
+    rig = rigmod.load(rigmod.bundled_rig_path())
+    assert rig.setpoint_step == pytest.approx(0.3 / 65536, rel=1e-12)
+    assert rig.feedback_step == pytest.approx(0.3 / 65536, rel=1e-12)
+    consts = build(rig, None).C
+    assert consts[ig.C_SPLSB] == rig.setpoint_step and consts[ig.C_FBLSB] == rig.feedback_step
+    assert PositionCodec.for_rig(rig).lsb == rig.setpoint_step
+    assert PositionCodec.for_rig(rig, bits=12).lsb == pytest.approx(0.3 / 4096, rel=1e-12)
+    assert SimulatorBackend(rig).setpoint_step == rig.setpoint_step

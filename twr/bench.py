@@ -113,7 +113,6 @@ def bench_compute(repeats: int = 5) -> dict[str, Any]:
     """Time one drive correction (6 x 65 536 samples: the correction, the legs through the
     kinematics and their rounding onto the setpoint grid) and one H1 estimate (6 + 6 x 2^17)."""
     from shakerlab import rig as rigfile
-    from shakerlab.drivers.cia408 import PositionCodec
     from shakerlab.signals import Channel, TimeHistory
     from shakerlab.simulator.linear import LinearPlant
     from shakerlab.twr.estimate import h1
@@ -132,7 +131,7 @@ def bench_compute(repeats: int = 5) -> dict[str, Any]:
     error = rep._desired          # a full-size error record
     times = []
     assert rep._hinv is not None          # use_model computed the inverse
-    step = PositionCodec.for_rig(rig).lsb          # the simulated controllers' setpoint grid
+    step = rig.setpoint_step                       # the simulated controllers' setpoint grid
     on_grid(np.zeros((16, 6)), step)                 # compile the error-feedback loop first
     for _ in range(repeats):
         t0 = time.perf_counter()

@@ -1,8 +1,8 @@
 """Leg drives rounded onto the controller's setpoint grid, the rounding error shaped out of the band.
 
 A servo controller takes leg setpoints at a finite resolution: the rig file's
-``controller.setpoint_bits`` over the cylinder stroke (the grid of
-:meth:`shakerlab.drivers.cia408.PositionCodec.for_rig`; 3.8 um for 16 bits over 250 mm),
+``controller.setpoint_bits`` over the cylinder stroke (:attr:`shakerlab.rig.Rig.setpoint_step`;
+4.58 um for the bundled rig's 16 bits over its 0.3 m stroke),
 or the scale a CiA 408 valve states for its position objects; a backend tells it as
 :attr:`~shakerlab.drivers.base.RigInterface.setpoint_step`.
 Plain rounding adds an error of up to half a step at every sample, white, LSB/sqrt(12)
