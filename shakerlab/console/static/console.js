@@ -4,7 +4,7 @@
 (() => {
   "use strict";
   const $ = (id) => document.getElementById(id);
-  const DOFS = ["x", "y", "z", "roll", "pitch", "yaw"];
+  let DOFS = [];                    // the rig's DOF names, as the welcome message states them (rig.dofs)
   const COLOURS = ["#1565c0", "#2e7d32", "#c62828", "#6a1b9a", "#ef6c00", "#00838f", "#5d4037", "#ad1457"];
   const S = {
     client: null, name: null, rig: null, control: null, ws: null, job: null,
@@ -61,6 +61,8 @@
   const HANDLERS = {
     welcome(m) {
       S.client = m.client; S.name = m.name; S.rig = m.rig; S.control = m.control;
+      DOFS = m.rig.dofs.slice();
+      S.trace = { t: [], r: DOFS.map(() => []), g: DOFS.map(() => []), dirty: false, last: -1 };
       $("rig-name").textContent = `${m.rig.name} · ${m.rig.backend}${m.rig.realtime ? " (real time)" : ""}`;
       $("backend-name").textContent = m.rig.backend;
       buildLegs(); buildCharts();
@@ -259,7 +261,7 @@
     if (idx.length && idx[0] < T.last) { T.t = []; T.r = DOFS.map(() => []); T.g = DOFS.map(() => []); }
     for (let j = 0; j < idx.length; j++) {
       T.t.push(idx[j] / fs);
-      for (let d = 0; d < 6; d++) {
+      for (let d = 0; d < DOFS.length; d++) {
         T.r[d].push(tr.response[d][j]);
         T.g[d].push(tr.target ? tr.target[d][j] : null);
       }
@@ -268,7 +270,7 @@
     const keep = Math.round(10 * (tr.rate || 50));
     if (T.t.length > keep) {
       const cut = T.t.length - keep;
-      T.t.splice(0, cut); for (let d = 0; d < 6; d++) { T.r[d].splice(0, cut); T.g[d].splice(0, cut); }
+      T.t.splice(0, cut); for (let d = 0; d < DOFS.length; d++) { T.r[d].splice(0, cut); T.g[d].splice(0, cut); }
     }
     // at most 5 redraws a second (the page must not load the rig's machine); once a second for
     // a simulation faster than real time, whose traces come in excerpts anyway
