@@ -338,3 +338,33 @@ class RigInterface(ABC):
             if progress is not None:
                 progress(sum(len(b) for b in out), n)
         return TimeHistory(np.vstack(out), self.rig.sample_rate, self.response_channels())
+
+
+class RigWrapper(RigInterface):
+    """A rig interface in front of another one, ``inner`` (the safety supervisor, the
+    workflow's progress report): the rig, the name, the watchdog, the setpoint grid and
+    the response channels are the inner backend's, and backend-specific attributes
+    (``simulator``, ``bus_load()``, ...) stay reachable through the wrapper. A subclass
+    says what it adds around the primitives.
+    """
+
+    def __init__(self, inner: RigInterface) -> None:
+        super().__init__(inner.rig)
+        self.inner = inner
+        self.name = inner.name
+
+    def __getattr__(self, item: str) -> Any:
+        if item.startswith("_") or item == "inner":
+            raise AttributeError(item)
+        return getattr(self.inner, item)
+
+    @property
+    def watchdog_timeout(self) -> float | None:
+        return self.inner.watchdog_timeout
+
+    @property
+    def setpoint_step(self) -> float | FloatArray | None:
+        return self.inner.setpoint_step
+
+    def response_channels(self) -> list[Channel]:
+        return self.inner.response_channels()

@@ -52,7 +52,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shakerlab.drivecheck import drive_setpoints
-from shakerlab.drivers.base import RigInterface, RigState
+from shakerlab.drivers.base import RigInterface, RigState, RigWrapper
 from shakerlab.drivers.errors import DriveRejectedError, RigInterfaceError
 from shakerlab.drivers.ramps import ramp_from_home, ramp_home, taper_window
 from shakerlab.errors import ShakerlabError
@@ -71,7 +71,7 @@ AT_REST = 1e-4
 PREDICT_CHUNK = 32
 
 
-class SupervisedRig(RigInterface):
+class SupervisedRig(RigWrapper):
     """Safety supervisor around ``inner`` (see the module docstring).
 
     Args:
@@ -88,13 +88,11 @@ class SupervisedRig(RigInterface):
     def __init__(self, inner: RigInterface, *, fade: str = "lead", fade_time: float = 0.25,
                  envelope_margin: float = 1.0, predict: bool = True, velocity_margin: float = 0.98,
                  max_watchdog: float = 0.05, payload: str | None = None) -> None:
-        super().__init__(inner.rig)
+        super().__init__(inner)
         if fade not in FADES:
             raise RigInterfaceError(f"fade must be one of {FADES}, got {fade!r}")
         if not 0.0 < envelope_margin <= 1.0 or not 0.0 < velocity_margin <= 1.0:
             raise RigInterfaceError("envelope_margin and velocity_margin must be in (0, 1]")
-        self.inner = inner
-        self.name = inner.name
         self.fade = fade
         self.fade_time = float(fade_time)
         self.envelope_margin = float(envelope_margin)
@@ -108,20 +106,6 @@ class SupervisedRig(RigInterface):
         # wrapping an open backend: take over its state
         st = inner.state
         self._state = st if st in (RigState.CLOSED, RigState.DISARMED, RigState.ARMED) else RigState.FAULT
-
-    def __getattr__(self, item: str) -> Any:
-        # backend-specific attributes (simulator, physics, bus_load(), ...) stay reachable
-        if item.startswith("_") or item == "inner":
-            raise AttributeError(item)
-        return getattr(self.inner, item)
-
-    @property
-    def watchdog_timeout(self) -> float | None:
-        return self.inner.watchdog_timeout
-
-    @property
-    def setpoint_step(self) -> float | FloatArray | None:
-        return self.inner.setpoint_step
 
     # ============================================================ primitives
     def _open(self) -> None:
@@ -170,8 +154,6 @@ class SupervisedRig(RigInterface):
             if inner.state in (RigState.ARMED, RigState.PLAYING, RigState.FAULT):
                 inner.disarm()
 
-    def response_channels(self) -> list[Any]:
-        return self.inner.response_channels()
 
     def _leg_positions(self) -> FloatArray:
         return self.inner.status().leg_positions

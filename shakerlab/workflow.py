@@ -21,14 +21,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shakerlab.compare import indicator_rows
-from shakerlab.drivers.base import FloatArray, RigInterface, RigState, RigStatus
+from shakerlab.drivers.base import FloatArray, RigInterface, RigState, RigStatus, RigWrapper
 from shakerlab.errors import ReplicationError
 from shakerlab.progress import Progress
 from shakerlab.runfile import RunFile, RunFileError
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
-    from shakerlab.signals import Channel, TimeHistory
+    from shakerlab.signals import TimeHistory
     from shakerlab.twr.indicators import Indicators
     from shakerlab.twr.iteration import (
         Identification,
@@ -43,7 +43,7 @@ DEFAULT_OUT = Path("shakerlab-run")
 DEFAULT_CONDITION = "IX"
 
 
-class _ProgressBackend(RigInterface):
+class _ProgressBackend(RigWrapper):
     """The session's backend with a progress report around every play.
 
     A rig interface in its own right (the engine takes one), it holds no state of its
@@ -51,29 +51,13 @@ class _ProgressBackend(RigInterface):
     """
 
     def __init__(self, backend: RigInterface, progress: Progress) -> None:
-        super().__init__(backend.rig)
-        self.inner = backend
-        self.name = backend.name
+        super().__init__(backend)
         self._progress = progress
         self.plays = 0
-
-    def __getattr__(self, name: str) -> Any:
-        # backend-specific attributes (simulator, payload, ...) stay reachable
-        if name.startswith("_") or name == "inner":
-            raise AttributeError(name)
-        return getattr(self.inner, name)
 
     @property
     def state(self) -> RigState:
         return self.inner.state
-
-    @property
-    def watchdog_timeout(self) -> float | None:
-        return self.inner.watchdog_timeout
-
-    @property
-    def setpoint_step(self) -> float | FloatArray | None:
-        return self.inner.setpoint_step
 
     def open(self) -> RigInterface:
         self.inner.open()
@@ -96,9 +80,6 @@ class _ProgressBackend(RigInterface):
 
     def status(self) -> RigStatus:
         return self.inner.status()
-
-    def response_channels(self) -> list[Channel]:
-        return self.inner.response_channels()
 
     def validate_drive(self, drive: TimeHistory) -> FloatArray:
         return self.inner.validate_drive(drive)
