@@ -43,7 +43,6 @@ watchdog
 
 from __future__ import annotations
 
-import copy
 import inspect
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
@@ -328,7 +327,7 @@ class SupervisedRig(RigWrapper):
             nonlocal twin, tail, legs
             for sp in blocks:
                 if self.predict:
-                    twin = self.check_prediction(sp, "setpoint block", twin=copy.deepcopy(twin), previous=legs)
+                    twin = self.check_prediction(sp, "setpoint block", twin=twin, previous=legs)
                     legs = self._last_legs
                 flags.append(False)
                 tail = np.vstack([tail, sp])[-2:]
