@@ -52,12 +52,14 @@ def test_the_readme_script_identifies_iterates_and_writes_the_drive(tmp_path: Pa
     script = readme_script()
     imports = [ln for ln in script.splitlines() if re.match(r"\s*(import|from)\s", ln)]
     assert imports == ["import shakerlab as sl"]
-    # shorter than the README's run (the main job's 82 s, six iterations): an 8 s excerpt of
-    # the target, two iterations; the identification is the default one (with fewer
-    # realisations or steps the engine's first drives on this excerpt are worse than none)
-    short = script.replace('sl.read(sl.bundled_target("IX"))', 'sl.read(sl.bundled_target("IX"))[:6400]', 1)
+    # shorter than the README's run (the main job's 82 s, six iterations): a 16 s excerpt of
+    # the target, two iterations, the default identification. The first play's worst DOF on
+    # excerpts of IX is close to 1 (no drive): measured 0.998 for 8 s, 1.158 for 10 s, 0.978
+    # for 12 s, 0.945 for 16 s (issue #13: the first drive is not yet reliably better than
+    # none), so the excerpt is the one with a margin, not the shortest
+    short = script.replace('sl.read(sl.bundled_target("IX"))', 'sl.read(sl.bundled_target("IX"))[:12800]', 1)
     short = short.replace("sl.ReplicationOptions()", "sl.ReplicationOptions(stop=sl.StopCriteria(max_iterations=2))", 1)
-    assert short.count("[:6400]") == 1 and short.count("max_iterations=2") == 1
+    assert short.count("[:12800]") == 1 and short.count("max_iterations=2") == 1
     (tmp_path / "script.py").write_text(short, encoding="utf-8")
     proc = subprocess.run([sys.executable, "script.py"], cwd=tmp_path, capture_output=True, text=True,
                           timeout=600)
@@ -67,6 +69,6 @@ def test_the_readme_script_identifies_iterates_and_writes_the_drive(tmp_path: Pa
     drive = io.read(tmp_path / "drive.drv")
     rig = shakerlab.load_rig()
     assert drive.names == rig.drive_names and drive.sample_rate == rig.sample_rate
-    # the drive is the engine's: the target's 6400 samples plus its pads, starting and ending at rest
-    assert drive.n_samples > 6400 and np.all(np.abs(drive.data[[0, -1]]) < 1e-9)
+    # the drive is the engine's: the target's 12800 samples plus its pads, starting and ending at rest
+    assert drive.n_samples > 12800 and np.all(np.abs(drive.data[[0, -1]]) < 1e-9)
     assert np.max(np.abs(drive.data)) > 1e-4
