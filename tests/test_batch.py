@@ -33,6 +33,10 @@ from shakerlab.batch.catalogue import ROW_KEYS
 from shakerlab.cli import main
 from shakerlab.runfile import RunFile
 
+# one worker runs the whole module (pytest-xdist --dist loadgroup, see pyproject.toml): the
+# clusters and batches are module fixtures the tests share
+pytestmark = pytest.mark.xdist_group("batch")
+
 GROUP = "_identification/leuven-hexapod__rigid/run.h5"
 
 

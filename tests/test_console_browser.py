@@ -35,6 +35,10 @@ from shakerlab import io
 from shakerlab.console.browser import ConsoleProcess, chromium, wait_for
 from shakerlab.signals import Channel, TimeHistory
 
+# one worker runs the whole module (pytest-xdist --dist loadgroup, see pyproject.toml): the two
+# consoles, the browser and the replication are module fixtures the tests share
+pytestmark = pytest.mark.xdist_group("console-browser")
+
 FS = 800.0
 HOLD_MM = 5.0
 

@@ -27,6 +27,10 @@ from shakerlab.report import write_report
 from shakerlab.runfile import RunFileError
 from shakerlab.sensors import sensor_matrix
 
+# test_report.py and test_runfile.py run in one worker (pytest-xdist --dist loadgroup, see
+# pyproject.toml): both read the session's replicated_run (tests/conftest.py), made once
+pytestmark = pytest.mark.xdist_group("replicated-run")
+
 BAND = (0.3, 40.0)
 TOLERANCE = 0.05
 DOFS = ("x", "y", "z", "roll", "pitch", "yaw")

@@ -16,6 +16,10 @@ from shakerlab.runfile import RunFile, RunFileError
 from shakerlab.twr.frf import FRF
 from shakerlab.twr.indicators import Indicators
 
+# test_report.py and test_runfile.py run in one worker (pytest-xdist --dist loadgroup, see
+# pyproject.toml): both read the session's replicated_run (tests/conftest.py), made once
+pytestmark = pytest.mark.xdist_group("replicated-run")
+
 
 def _keys(obj: object) -> list[str]:
     if isinstance(obj, dict):

@@ -21,6 +21,10 @@ from test_synth_targets import DOFS, TABLE_3_2
 
 from shakerlab import comfort, synth, synth_sources
 
+# one worker runs the whole module (pytest-xdist --dist loadgroup, see pyproject.toml): every
+# test reads the one module fixture of 90 synthesised records
+pytestmark = pytest.mark.xdist_group("synth-lengths")
+
 LENGTHS = (60.0, 300.0, 600.0)
 SEEDS = (1, 2, 3)
 # Table 3.2's conditions (IX, with Table 7.2's RMS and VDV, is checked at these lengths by

@@ -13,6 +13,11 @@ from shakerlab import synth
 from shakerlab.simulator import SimulatorBackend
 from shakerlab.twr import Replication, StopCriteria
 
+# one worker runs the module's three replications (pytest-xdist --dist loadgroup, see
+# pyproject.toml): a group is handed out before the single tests, so the suite's longest
+# tests start early instead of ending it
+pytestmark = pytest.mark.xdist_group("twr-sim")
+
 RIG = rigfile.load()
 
 

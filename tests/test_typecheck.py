@@ -8,6 +8,10 @@ from pathlib import Path
 
 import pytest
 
+# a group of its own (pytest-xdist --dist loadgroup, see pyproject.toml): handed out before the
+# single tests, so that mypy (half a minute without a cache) runs beside the others, not last
+pytestmark = pytest.mark.xdist_group("typecheck")
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

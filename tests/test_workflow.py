@@ -48,6 +48,11 @@ def digest(history: TimeHistory) -> str:
     return hashlib.sha256(np.ascontiguousarray(history.data).tobytes()).hexdigest()
 
 
+# the tests that read finished_run run in one worker (pytest-xdist --dist loadgroup, see
+# pyproject.toml), so that the replication is made once
+SHARES_THE_RUN = pytest.mark.xdist_group("workflow-finished-run")
+
+
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
     """A replication of a 12 s target (3 iterations); its log (stdout and stderr, not a terminal) in log.txt."""
@@ -61,6 +66,7 @@ def finished_run(tmp_path_factory):
     return folder, code
 
 
+@SHARES_THE_RUN
 def test_run_file_opens_with_plain_h5py_and_holds_the_documented_layout(finished_run):
     folder, code = finished_run
     out = json.loads((folder / "out.json").read_text())
@@ -95,6 +101,7 @@ def test_run_file_opens_with_plain_h5py_and_holds_the_documented_layout(finished
         assert "verification" in fh
 
 
+@SHARES_THE_RUN
 def test_play_of_the_drive_file_reproduces_the_final_response(finished_run, tmp_path):
     folder, _ = finished_run
     run = RunFile(folder / "run.h5")
@@ -180,6 +187,7 @@ def test_cli_unknown_rig_key_and_target_channel_mismatch(tmp_path):
 
 
 # --------------------------------------------------------------------------- drive files (issue 17)
+@SHARES_THE_RUN
 def test_the_drive_file_is_the_verified_float_drive_with_its_header(finished_run):
     from shakerlab import __version__
     from shakerlab import rig as rigmod
@@ -208,6 +216,7 @@ def _rows(path: Path) -> dict[str, dict[str, float]]:
             for g in ("channels", "dofs") for r in data[g]}
 
 
+@SHARES_THE_RUN
 def test_replicate_play_compare_reproduces_the_verification_numbers(finished_run, tmp_path):
     from shakerlab import rig as rigmod
     from shakerlab.sensors import dof_from_sensors
@@ -246,6 +255,7 @@ def test_replicate_play_compare_reproduces_the_verification_numbers(finished_run
         assert worst <= 1e-6
 
 
+@SHARES_THE_RUN
 def test_iterate_drive_out_writes_the_verified_drive_with_its_header(finished_run, tmp_path):
     import shutil
 
@@ -262,6 +272,7 @@ def test_iterate_drive_out_writes_the_verified_drive_with_its_header(finished_ru
     np.testing.assert_array_equal(io.read(out).data, RunFile(run_path).verification().drive.data)
 
 
+@SHARES_THE_RUN
 def test_the_log_off_a_terminal_is_plain_lines_with_every_number_whole(finished_run):
     folder, _ = finished_run
     log = (folder / "log.txt").read_text()
