@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from contextlib import redirect_stderr, redirect_stdout
 from dataclasses import dataclass
 from io import StringIO
@@ -13,6 +14,26 @@ import pytest
 
 from shakerlab import rig as rigmod
 from shakerlab.rig import Rig
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_sessionstart(session: pytest.Session) -> Iterator[None]:
+    """In the pytest-xdist controller: fill the numba cache (``cache=True``, next to the
+    sources) with the simulator's kernels and the setpoint shaping before the workers run a
+    test, while they collect. Without it every process that reaches them before the cache is
+    written compiles them again, 13 s of CPU each: the two workers and the subprocesses the
+    tests start (consoles, ``shakerlab`` commands), about 70 s of the suite's wall time in a
+    clone. A warm cache loads in 0.4 s. Not in a worker, nor without workers (``-n 0``,
+    ``--collect-only``), where the first test that needs a kernel compiles it as before."""
+    yield                                             # xdist's own: the workers start
+    config = session.config
+    if hasattr(config, "workerinput") or config.getoption("dist", "no") == "no" or config.option.collectonly:
+        return
+    from shakerlab.simulator import Simulator
+    from shakerlab.twr import setpoints
+
+    Simulator(rigmod.load())                          # compiles the kernels on first use
+    setpoints.on_grid(np.zeros((2, 6)), 1e-6)
 
 
 @pytest.fixture(scope="session")
