@@ -195,15 +195,26 @@ def _stop(proc: subprocess.Popen) -> None:
 def dask_cluster(tmp_path_factory):
     """``dask scheduler`` and ``dask worker`` (2 single-threaded workers, each behind its nanny) as
     subprocesses on loopback, for the tests of this module that need a second cluster."""
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
     folder = tmp_path_factory.mktemp("dask")
+    # the scheduler binds a port of the kernel's choosing and says which in its scheduler file
+    # (a port probed free and bound later could be taken in between by a test in another worker)
+    scheduler_file = folder / "scheduler.json"
     logs = [open(folder / name, "w") for name in ("scheduler.log", "worker.log")]
     procs: list[subprocess.Popen] = []
     try:
         procs.append(subprocess.Popen(
-            [sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
-             "--no-dashboard"], stdout=logs[0], stderr=subprocess.STDOUT, start_new_session=True))
+            [sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
+             "--scheduler-file", str(scheduler_file), "--no-dashboard"],
+            stdout=logs[0], stderr=subprocess.STDOUT, start_new_session=True))
+        deadline = time.monotonic() + 60.0
+        address = ""
+        while not address:
+            if procs[0].poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"dask scheduler did not start: {(folder / 'scheduler.log').read_text()}")
+            try:
+                address = json.loads(scheduler_file.read_text())["address"]
+            except (FileNotFoundError, ValueError, KeyError):
+                time.sleep(0.1)
         procs.append(subprocess.Popen(
             [sys.executable, "-m", "dask", "worker", address, "--nthreads", "1", "--nworkers", "2",
              "--host", "127.0.0.1", "--no-dashboard", "--death-timeout", "60"],
