@@ -383,9 +383,8 @@ class PositionCodec:
 
     @classmethod
     def for_rig(cls, rig: Rig, bits: int | None = None) -> PositionCodec:
-        if bits is None:
-            return cls(rig.setpoint_step, int(rig.controller.setpoint_bits))
-        return cls(float(rig.cylinder.stroke) / 2.0**bits, int(bits))
+        b = int(rig.controller.setpoint_bits if bits is None else bits)
+        return cls(rig.count_step(b), b)
 
     @classmethod
     def from_unit(cls, unit: int, prefix: int, bits: int = 32) -> PositionCodec:

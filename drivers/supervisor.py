@@ -153,7 +153,6 @@ class SupervisedRig(RigWrapper):
             if inner.state in (RigState.ARMED, RigState.PLAYING, RigState.FAULT):
                 inner.disarm()
 
-
     def _leg_positions(self) -> FloatArray:
         return self.inner.status().leg_positions
 

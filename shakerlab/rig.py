@@ -376,18 +376,22 @@ class Rig:
 
         return float(np.mean(home_lengths(self)))
 
+    def count_step(self, bits: int) -> float:
+        """m: one count of a ``bits``-wide leg position interface spanning the cylinder stroke."""
+        return float(self.cylinder.stroke) / 2.0**bits
+
     @property
     def setpoint_step(self) -> float:
         """m: one count of the controllers' leg setpoint, ``controller.setpoint_bits`` over the
-        cylinder stroke (4.58 um for the bundled rig's 16 bits over 0.3 m). The simulated controllers round
-        to it and the 16-bit CiA 408 valve profile's position objects count in it."""
-        return float(self.cylinder.stroke) / 2.0**self.controller.setpoint_bits
+        cylinder stroke (4.58 um for the bundled rig's 16 bits over 0.3 m). The simulated
+        controllers round to it and the 16-bit CiA 408 valve profile's position objects count in it."""
+        return self.count_step(self.controller.setpoint_bits)
 
     @property
     def feedback_step(self) -> float:
         """m: one count of the controllers' leg position feedback, ``controller.feedback_bits``
         over the cylinder stroke."""
-        return float(self.cylinder.stroke) / 2.0**self.controller.feedback_bits
+        return self.count_step(self.controller.feedback_bits)
 
     def to_toml_text(self) -> str:
         """The rig file's text as it was read (stored in run files)."""

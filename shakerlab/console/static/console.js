@@ -9,7 +9,7 @@
   const S = {
     client: null, name: null, rig: null, control: null, ws: null, job: null,
     rows: [], names: [], tolerance: null, psd: null, pending: new Map(), nextId: 1,
-    trace: { t: [], r: DOFS.map(() => []), g: DOFS.map(() => []), dirty: false, last: -1 },
+    trace: null,                   // the telemetry traces, one per DOF: made by welcome
     charts: { traces: [], convergence: null, psd: null },
     stats: { received: 0, latencies: [], lastTime: null },
   };
