@@ -63,7 +63,7 @@ AUX_VOLUME_06: float = 0.6e-3
 def mount_stiffness(f_hz: ArrayLike, k_s: float, k_sa: float, d: float) -> NDArray[np.complex128]:
     """Eq. 5.15 at ``s = j 2 pi f``: complex axial stiffness ``(n_f,)``, N/m (positive restoring)."""
     s = 2j * np.pi * np.asarray(f_hz, dtype=np.float64)
-    return k_sa * (s * d + 1.0) / (s * d * k_sa / k_s + 1.0)
+    return np.asarray(k_sa * (s * d + 1.0) / (s * d * k_sa / k_s + 1.0), dtype=np.complex128)
 
 
 def quarter_cab_transmissibility(

@@ -184,8 +184,8 @@ def peak(
     # a cubic follows the skew of a broad, well-damped peak; a parabola needs symmetry
     deg = 3 if u.size >= 6 else 2
     poly = np.polynomial.Polynomial.fit(u, v, deg).convert()
-    cands = [float(r.real) for r in poly.deriv().roots()
-             if abs(r.imag) < 1e-12 and u[0] <= r.real <= u[-1] and poly.deriv(2)(r.real) < 0]
+    cands = [float(r.real) for r in np.asarray(poly.deriv().roots(), dtype=np.complex128)
+             if abs(r.imag) < 1e-12 and u[0] <= r.real <= u[-1] and float(poly.deriv(2)(r.real)) < 0]
     if not cands:
         return Peak(float(f[i]), float(a[i]))
     du = max(cands, key=lambda x: float(poly(x)))
