@@ -237,6 +237,41 @@ def test_secant_update_cuts_iterations() -> None:
     assert iterations("secant") < iterations(None)
 
 
+def test_prediction_error_is_the_part_of_the_change_the_model_missed() -> None:
+    from shakerlab.twr.update import prediction_error
+
+    rng = np.random.default_rng(3)
+    h = rng.normal(size=(50, 6, 6)) + 1j * rng.normal(size=(50, 6, 6))
+    dd = rng.normal(size=(50, 6)) + 1j * rng.normal(size=(50, 6))
+    dr = np.einsum("frd,fd->fr", h, dd)
+    np.testing.assert_allclose(prediction_error(h, dd, dr), 0.0, atol=1e-12)
+    np.testing.assert_allclose(prediction_error(1.6 * h, dd, dr), 0.6, rtol=1e-12)    # predicts 1.6 x
+    np.testing.assert_allclose(prediction_error(0 * h, dd, dr), 1.0, rtol=1e-12)      # predicts nothing
+    w = np.zeros(50)
+    w[:10] = 1.0                                     # only the weighted lines count
+    h_bad = h.copy()
+    h_bad[10:] *= 3.0
+    np.testing.assert_allclose(prediction_error(h_bad, dd, dr, w), 0.0, atol=1e-12)
+
+
+def test_model_error_of_every_play_on_the_linear_plant() -> None:
+    """A model 1.6 x the plant predicts 1.6 x every change of response: each play after the
+    first reports that 0.6 of the change was not predicted, in every DOF; the exact model
+    misses only what the inverse kinematics make non-linear (< 1 %)."""
+    plant = LinearPlant(RIG).open()
+    exact = plant.frf(np.fft.rfftfreq(4096, 1 / FS)[1:])
+    for scale, expected, tol in ((1.6, 0.6, 2e-3), (1.0, 0.0, 1e-2)):
+        rep = Replication(RIG, plant, _target(16384), **_quiet(
+            gain=0.5, model_update=None, stop=StopCriteria(tolerance=1e-9, max_iterations=3, patience=12)))
+        rep.use_model(exact.replace(data=exact.data * scale))
+        res = list(rep.iterate())
+        assert len(res) == 3 and res[0].model_error is None
+        for r in res[1:]:
+            assert r.model_error is not None and list(r.model_error) == list(DOF_NAMES)
+            np.testing.assert_allclose(list(r.model_error.values()), expected, atol=tol)
+            assert r.to_dict()["model_error"] == r.model_error
+
+
 # ----------------------------------------------------------------------------- bad input
 def test_rate_mismatch_is_refused_or_resampled() -> None:
     target = _target(8192)

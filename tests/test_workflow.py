@@ -66,6 +66,10 @@ def finished_run(tmp_path_factory):
     return folder, code
 
 
+def out_names(out: dict) -> list[str]:
+    return [r["name"] for r in out["dofs"]]
+
+
 @SHARES_THE_RUN
 def test_run_file_opens_with_plain_h5py_and_holds_the_documented_layout(finished_run):
     folder, code = finished_run
@@ -81,6 +85,12 @@ def test_run_file_opens_with_plain_h5py_and_holds_the_documented_layout(finished
         for row in out[key]:
             assert row["rms_error_ratio"] == pytest.approx(np.sqrt(row["energy_error_ratio"]))
     assert [r["name"] for r in out["dofs"]] == ["x", "y", "z", "roll", "pitch", "yaw"]
+    # the history: one row per play; the model error from the second play on, with its DOF
+    hist = out["history"]
+    assert [r["iteration"] for r in hist] == [1, 2, 3]
+    assert hist[0]["model_error"] is None and hist[0]["model_error_name"] is None
+    for r in hist[1:]:
+        assert r["model_error"] > 0 and r["model_error_name"] in out_names(out)
     with h5py.File(folder / "run.h5", "r") as fh:
         assert fh.attrs["format"] == "shakerlab.run"
         assert "software_version" in fh.attrs and "created" in fh.attrs

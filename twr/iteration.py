@@ -49,8 +49,8 @@ oil-column modes that the target's drive, its legs sliding, does not meet; such 
 predicts a correction's effect at 6-15 Hz several times too small, and corrections
 there diverge.
 
-Setpoints. The controllers take leg setpoints on a grid (16 bits over the stroke on the
-simulated rig: 3.8 um); a drive rounded plainly plays a new, white rounding error after
+Setpoints. The controllers take leg setpoints on a grid (16 bits over the 0.3 m stroke on
+the simulated rig: 4.58 um); a drive rounded plainly plays a new, white rounding error after
 every correction, which for the small DOFs of a target with one dominant axis is what
 stops the iteration. Every drive is therefore rounded by the engine onto the backend's
 grid with the error shaped out of the band (:mod:`.setpoints`, ``setpoint_shaping``).
@@ -102,6 +102,7 @@ from shakerlab.twr.update import (
     correction,
     moving_sum,
     pooled_solve,
+    prediction_error,
     return_to_rest,
     secant_update,
 )
@@ -200,6 +201,7 @@ class Replication:
         #: envelope check passed is played without going through the kinematics again
         self._checked_legs: tuple[FloatArray, FloatArray] | None = None
         self._previous: tuple[ComplexArray, ComplexArray] | None = None      # (D, R) spectra on lines
+        self._model_error: FloatArray | None = None  # per response channel, the last play's (model_error)
         self._pairs: list[tuple[ComplexArray, ComplexArray]] = []
         self._finished: str | None = None
         self._opened = False       # the engine opened the backend (and closes it in release)
@@ -600,6 +602,7 @@ class Replication:
         self._history = []
         self._best = None
         self._previous = None
+        self._model_error = None
         self._pairs = []
         self._line_scale = np.ones(self.lines.size)
         self._finished = None
@@ -668,22 +671,39 @@ class Replication:
         return ind, best
 
     def _update_model(self, drive: FloatArray, r_space: FloatArray) -> None:
-        mode = self.options.model_update
-        if mode is None or self._h is None:
-            return
+        """After a play: the model error of the change from the last play (:attr:`model_error`),
+        then the model update (``model_update``) from that change."""
         d_spec = scipy.fft.rfft(drive, axis=0)[self.lines]
         r_spec = scipy.fft.rfft(r_space, axis=0)[self.lines]
+        previous, self._previous = self._previous, (d_spec, r_spec)
+        self._model_error = None
+        if self._h is None:
+            return
+        if previous is not None:
+            dd = d_spec - previous[0]
+            dr = r_spec - previous[1]
+            self._model_error = prediction_error(self._h, dd, dr, self.window)
+        mode = self.options.model_update
         if mode == "secant":
-            if self._previous is not None:
-                dd = d_spec - self._previous[0]
-                dr = r_spec - self._previous[1]
-                h = secant_update(self._h, dd, dr, half_width=self.options.update_lines,
-                                  regularisation=self.options.update_regularisation)
-                self._set_fine_model(h)
-        else:
+            if previous is not None:
+                self._set_fine_model(secant_update(self._h, dd, dr, half_width=self.options.update_lines,
+                                                   regularisation=self.options.update_regularisation))
+        elif mode is not None:
             self._pairs.append((d_spec, r_spec))
             self._set_fine_model(self._reestimated())
-        self._previous = (d_spec, r_spec)
+
+    @property
+    def model_error(self) -> dict[str, float] | None:
+        """Of the last play, per response channel of the iteration space: the part of the
+        response's change since the play before that the model did not predict
+        (:func:`~shakerlab.twr.update.prediction_error`); None after the first play.
+
+        It bounds what any step of this model can do: where a fraction ``eps`` of a
+        correction's effect is unpredicted, the error of a channel cannot be expected to
+        shrink by more than about ``eps`` per play, whatever the gain."""
+        if self._model_error is None:
+            return None
+        return {n: float(e) for n, e in zip(self.space.response_names, self._model_error, strict=True)}
 
     def _reestimated(self) -> ComplexArray:
         """Local least squares over all iterations' (drive, response) pairs, pulled to the identified model."""
@@ -793,6 +813,7 @@ class Replication:
                 iteration=self._iteration, drive=self._leg_history(legs),
                 drive_space=self._history_of(played, self.space.drive_names, self.space.drive_units),
                 response=response, indicators=ind, gain_scale=self._gain_scale, best=best,
+                model_error=self.model_error,
                 status=status, correction_time=self._correction_time, play_time=play_time,
                 indicator_time=ind_time)
             if status is not None:

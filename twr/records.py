@@ -113,6 +113,9 @@ class IterationResult:
         best: True when this is the best iteration so far (lowest overall error).
         status: the stop reason when this is the last iteration, else None.
         correction_time, play_time, indicator_time: wall time, s.
+        model_error: per response channel of the iteration space, the part of the
+            response's change since the previous play that the model did not predict
+            (:attr:`Replication.model_error`); None for the first play.
     """
 
     iteration: int
@@ -126,12 +129,13 @@ class IterationResult:
     correction_time: float
     play_time: float
     indicator_time: float
+    model_error: dict[str, float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"iteration": self.iteration, "gain_scale": self.gain_scale, "best": self.best,
                 "status": self.status, "correction_time_s": self.correction_time,
                 "play_time_s": self.play_time, "indicator_time_s": self.indicator_time,
-                "indicators": self.indicators.to_dict()}
+                "model_error": self.model_error, "indicators": self.indicators.to_dict()}
 
 
 @dataclass(frozen=True)

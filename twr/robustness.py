@@ -24,7 +24,10 @@ nominal rig file. This benchmark measures it on what a lab meets instead:
   difference over the target's, over sqrt 2), the tolerance per DOF (0.05, or 1.5 x
   the floor where the floor exceeds 0.033), plays to that tolerance, the first play's
   and the final worst DOF, the largest growth of the worst DOF over the best so far,
-  and the **classic-TWR baseline** on the same identification (per-line SVD
+  the **model error** of the engine's corrections (per play, the part of the response's
+  change that the model did not predict, :attr:`Replication.model_error`; its median
+  over the plays, worst channel, says how fast any step of that model can converge
+  there), and the **classic-TWR baseline** on the same identification (per-line SVD
   pseudo-inverse of the sensor-space FRF, fixed gain 0.5, no model update, no
   divergence guard: thesis eq. 7.1-7.2 as the thesis used them).
 
@@ -414,13 +417,15 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
                 out.update(status="unreachable", reason=reason)
                 return out
             ident = rep.identify()
-            worst, names, per_dof, gains = [], [], [], []
+            worst, names, per_dof, gains, missed = [], [], [], [], []
             for res in rep.iterate():
                 ind = res.indicators
                 per_dof.append(ind.rms_ratio.tolist())
                 worst.append(float(ind.rms_ratio.max()))
                 names.append(ind.names[int(np.argmax(ind.rms_ratio))])
                 gains.append(res.gain_scale)
+                if res.model_error is not None:
+                    missed.append(res.model_error)
                 if res.iteration >= plays:
                     break
             floor = measure_floor(backend, rep, rep.best_drive)
@@ -435,6 +440,8 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
                 plays=len(worst), plays_to_tolerance=reached, first_worst=worst[0],
                 final_worst=float(np.max(per_dof[best_k])), final_ratio_to_tolerance=ratio[best_k],
                 largest_growth=_growth(worst), identification_s=ident.played_duration,
+                model_error=missed,
+                model_error_median=float(np.median([max(m.values()) for m in missed])) if missed else None,
             )
             if baseline:
                 classic = Replication(rig, backend, target, **classic_options(plays))
@@ -518,7 +525,12 @@ def _outcome(c: dict[str, Any]) -> str:
     return (f"plays {reached if reached is not None else '>' + str(c['plays'])}, "
             f"final {c['final_worst']:.3f} ({c['final_ratio_to_tolerance']:.2f} x tol), "
             f"first {c['first_worst']:.2f}, growth {100 * c['largest_growth']:.0f} %, "
-            f"classic/ours {c.get('classic_over_ours', float('nan')):.1f}")
+            f"classic/ours {c.get('classic_over_ours', float('nan')):.1f}, "
+            f"model error {_fmt(c.get('model_error_median'))}")
+
+
+def _fmt(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
 
 
 def summarise(cases: list[dict[str, Any]], rejected: Sequence[str] = ()) -> dict[str, Any]:
@@ -556,6 +568,11 @@ def summarise(cases: list[dict[str, Any]], rejected: Sequence[str] = ()) -> dict
         rows["first play worst DOF"] = {"value": dist(first), "goal": "< 1", "ok": bool(np.max(first) < 1)}
         rows["largest growth of the worst DOF"] = {"value": dist(100 * growth, "{:.0f} %"), "goal": "<= 10 %",
                                                    "ok": bool(np.max(growth) <= 0.10)}
+        me = np.array([c["model_error_median"] for c in ok if c.get("model_error_median") is not None])
+        if me.size:
+            rows["model error of a correction (median over the plays, worst channel)"] = {
+                "value": dist(me), "goal": "what a step of the model can do: the error shrinks by at most "
+                                           "about this factor per play"}
         cl = np.array([c["classic_over_ours"] for c in ok if "classic_over_ours" in c])
         if cl.size:
             rows["classic TWR / ours after 6 plays"] = {"value": dist(cl, "{:.1f}"), "goal": "median >= 2",

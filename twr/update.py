@@ -1,7 +1,8 @@
 """The update maths of the TWR loop on a padded record (thesis eq. 7.1, 7.2): the
 line-by-line correction through the inverse (:func:`correction`, :func:`correct_drive`),
-the return-to-rest pulses in the pads (:class:`ReturnToRest`, :func:`return_to_rest`)
-and the secant (Broyden-type) model update (:func:`secant_update`). Pure functions of
+the return-to-rest pulses in the pads (:class:`ReturnToRest`, :func:`return_to_rest`),
+the secant (Broyden-type) model update (:func:`secant_update`) and the model error of a
+correction (:func:`prediction_error`). Pure functions of
 arrays; :class:`~shakerlab.twr.iteration.Replication` applies them."""
 
 from __future__ import annotations
@@ -176,6 +177,35 @@ def secant_update(
     a = d[:, :, None] * d.conj()[:, None, :]            # (L, nd, nd) = dD dD^H
     b = res[:, :, None] * d.conj()[:, None, :]          # (L, nr, nd) = res dD^H
     return h + pooled_solve(a, b, half_width=half_width, regularisation=regularisation)
+
+
+def prediction_error(
+    h: ComplexArray,
+    delta_drive: ComplexArray,
+    delta_response: ComplexArray,
+    weights: FloatArray | None = None,
+) -> FloatArray:
+    """Per response channel, the part of a measured change of response that the model did not
+    predict: ``||dR - H dD|| / ||dR||`` over the lines (the model error of one correction).
+
+    0 where the model predicted the change exactly; 1 where it predicted nothing of it (or
+    something orthogonal to it); above 1 where it predicted something the rig did not do.
+    The measured change includes the difference of two plays' noise, so a perfect model
+    still shows the noise over the change.
+
+    Args:
+        h: ``(n_lines, n_resp, n_drive)`` the model that computed the change of drive.
+        delta_drive: ``(n_lines, n_drive)`` the change of the drive spectrum.
+        delta_response: ``(n_lines, n_resp)`` the measured change of the response spectrum.
+        weights: ``(n_lines,)`` weight of each line (the band window), or None for all alike.
+
+    Returns ``(n_resp,)``.
+    """
+    miss = np.asarray(delta_response) - np.einsum("frd,fd->fr", h, np.asarray(delta_drive))
+    w = np.ones(miss.shape[0]) if weights is None else np.asarray(weights, dtype=float)
+    num = np.sqrt(np.sum(w[:, None] * np.abs(miss) ** 2, axis=0))
+    den = np.sqrt(np.sum(w[:, None] * np.abs(np.asarray(delta_response)) ** 2, axis=0))
+    return np.asarray(num / np.maximum(den, np.finfo(float).tiny), dtype=np.float64)
 
 
 def pooled_solve(a: ComplexArray, b: ComplexArray, *, half_width: int, regularisation: float,

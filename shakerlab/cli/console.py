@@ -72,7 +72,12 @@ class RichProgress(Progress):
         ind = result.indicators
         cells = "  ".join(f"{n} {v:.4f}" for n, v in zip(ind.names, ind.rms_ratio, strict=True))
         flag = f"  ({result.status})" if result.status else ""
-        self.console.print(f"  iteration {result.iteration}: true RMS error ratio  {cells}{flag}")
+        missed = ""
+        errors = getattr(result, "model_error", None)
+        if errors:
+            name = max(errors, key=errors.__getitem__)
+            missed = f"; model error {errors[name]:.2f} ({name})"
+        self.console.print(f"  iteration {result.iteration}: true RMS error ratio  {cells}{missed}{flag}")
 
 
 #: the columns of the indicator tables: (header, row key, format)
