@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import socket
 import time
 from collections.abc import Iterator
 
@@ -33,21 +32,6 @@ def serving(rig, *, seed: int = 7, **options) -> Iterator[RigServer]:
     backend = supervised(open_backend("sim", rig, seed=seed))
     with RigServer(backend, bind="tcp://127.0.0.1:*", **options) as server:
         yield server
-
-
-def free_port_pair() -> int:
-    """A port p with p and p + 1 free right now (for a server restarted on the same port)."""
-    for _ in range(50):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            p = s.getsockname()[1]
-        try:
-            with socket.socket() as s2:
-                s2.bind(("127.0.0.1", p + 1))
-            return p
-        except OSError:
-            continue
-    raise RuntimeError("no free port pair")
 
 
 def test_remote_play_is_bit_identical_to_in_process_sim(rig) -> None:
@@ -148,14 +132,15 @@ def test_telemetry_rate_and_a_stalled_subscriber_never_block_control(rig) -> Non
 
 
 def test_restarted_server_clients_reconnect_and_resume(rig) -> None:
-    port = free_port_pair()
-    endpoint = f"tcp://127.0.0.1:{port}"
+    # the kernel picks the two ports (a port probed free and bound later could be taken by a
+    # test in the other xdist worker meanwhile); the restarted server binds the same two
     backend = open_backend("sim", rig, seed=1)
-    server = RigServer(supervised(backend), bind=endpoint).start()
+    server = RigServer(supervised(backend), bind="tcp://127.0.0.1:*").start()
+    endpoint, telemetry = server.endpoint, server.telemetry_endpoint
     remote = open_backend("remote", rig, connect=endpoint, timeout=0.5, lease_ttl=0.5)
     remote.open()
     viewer = RigClient(endpoint, timeout=0.5)
-    sub = TelemetrySubscriber(f"tcp://127.0.0.1:{port + 1}")
+    sub = TelemetrySubscriber(telemetry)
     try:
         assert sub.receive(2.0) is not None
         remote.arm()
@@ -166,7 +151,8 @@ def test_restarted_server_clients_reconnect_and_resume(rig) -> None:
         while sub.receive(0.05) is not None:   # drain what was published before the stop
             pass
         assert sub.receive(0.3) is None
-        server = RigServer(supervised(open_backend("sim", rig, seed=1)), bind=endpoint).start()
+        server = RigServer(supervised(open_backend("sim", rig, seed=1)), bind=endpoint,
+                           telemetry_bind=telemetry).start()
         t0 = time.monotonic()
         assert viewer.call("status")["state"] == "disarmed"       # a fresh rig, read again
         assert sub.receive(2.0) is not None                        # telemetry resumes by itself

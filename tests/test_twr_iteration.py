@@ -237,6 +237,36 @@ def test_secant_update_cuts_iterations() -> None:
     assert iterations("secant") < iterations(None)
 
 
+def test_secant_update_is_broydens_and_its_trust_region_bounds_it() -> None:
+    from shakerlab.twr.update import secant_update
+
+    rng = np.random.default_rng(4)
+    h = rng.normal(size=(3, 2, 2)) + 1j * rng.normal(size=(3, 2, 2))
+    dd = rng.normal(size=(3, 2)) + 1j * rng.normal(size=(3, 2))
+    dr = rng.normal(size=(3, 2)) + 1j * rng.normal(size=(3, 2))
+
+    def apply(m, d):  # type: ignore[no-untyped-def]
+        return np.einsum("frd,fd->fr", m, d)
+
+    # one line, (almost) no regularisation (1e-7 of |dD|^2): the rank-one Broyden update, H_new dD = dR
+    broyden = h + (dr - apply(h, dd))[:, :, None] * dd.conj()[:, None, :] / np.sum(
+        np.abs(dd) ** 2, axis=1)[:, None, None]
+    new = secant_update(h, dd, dr, half_width=0, regularisation=1e-7)
+    np.testing.assert_allclose(new, broyden, rtol=1e-6)
+    np.testing.assert_allclose(apply(new, dd), dr, rtol=1e-6)
+    # a change the model mispredicts by 20 % needs dH of at most 0.2 |H|: the bound leaves it alone
+    dr20 = 1.2 * apply(h, dd)
+    np.testing.assert_allclose(secant_update(h, dd, dr20, half_width=0, regularisation=1e-7, limit=0.5),
+                               secant_update(h, dd, dr20, half_width=0, regularisation=1e-7), rtol=1e-12)
+    # where the drive barely moved, dR (noise) over dD blows the model up; the bound holds it at 0.5 |H|
+    tiny = 1e-9 * dd
+    free = secant_update(h, tiny, dr, half_width=0, regularisation=1e-7)
+    assert np.all(np.linalg.norm(free - h, axis=(1, 2)) > 1e3 * np.linalg.norm(h, axis=(1, 2)))
+    bounded = secant_update(h, tiny, dr, half_width=0, regularisation=1e-7, limit=0.5)
+    np.testing.assert_allclose(np.linalg.norm(bounded - h, axis=(1, 2)), 0.5 * np.linalg.norm(h, axis=(1, 2)),
+                               rtol=1e-12)
+
+
 def test_prediction_error_is_the_part_of_the_change_the_model_missed() -> None:
     from shakerlab.twr.update import prediction_error
 
@@ -308,9 +338,11 @@ def test_invalid_options_are_refused() -> None:
     plant = LinearPlant(RIG)
     target = _target(8192)
     for bad in ({"space": "joint"}, {"band": (40.0, 0.3)}, {"gain": -1.0}, {"weighting": "max"},
-                {"model_update": "newton"}, {"pad": 0.3}, {"nonsense": 1}):
+                {"model_update": "newton"}, {"pad": 0.3}, {"nonsense": 1}, {"update_limit": 0.0}):
         with pytest.raises(ReplicationError):
             Replication(RIG, plant, target, **bad)
+    with pytest.raises(ReplicationError, match="update_limit must be > 0"):
+        Replication(RIG, plant, target, update_limit=-1.0)
     with pytest.raises(ReplicationError, match="no model yet"):
         next(Replication(RIG, plant, target).iterate())
     with pytest.raises(ReplicationError, match="channels"):

@@ -252,6 +252,9 @@ class Replication:
             raise ReplicationError(f"no DFT line of the record lies in the band {opts.band}")
         self.line_frequencies = np.asarray(f[self.lines], dtype=np.float64)
         self.window = band_window(self.line_frequencies, (clo, chi), opts.transition)
+        # the lines the indicators measure (the replication band), where the model error counts
+        self._in_band = ((self.line_frequencies >= opts.band[0])
+                         & (self.line_frequencies <= opts.band[1])).astype(np.float64)
         if opts.periodic:
             self.taper = None
             self.play_window: FloatArray | None = fade_window(self.n_played, self.n_fade)
@@ -682,12 +685,13 @@ class Replication:
         if previous is not None:
             dd = d_spec - previous[0]
             dr = r_spec - previous[1]
-            self._model_error = prediction_error(self._h, dd, dr, self.window)
+            self._model_error = prediction_error(self._h, dd, dr, self._in_band)
         mode = self.options.model_update
         if mode == "secant":
             if previous is not None:
                 self._set_fine_model(secant_update(self._h, dd, dr, half_width=self.options.update_lines,
-                                                   regularisation=self.options.update_regularisation))
+                                                   regularisation=self.options.update_regularisation,
+                                                   limit=self.options.update_limit))
         elif mode is not None:
             self._pairs.append((d_spec, r_spec))
             self._set_fine_model(self._reestimated())
@@ -695,8 +699,9 @@ class Replication:
     @property
     def model_error(self) -> dict[str, float] | None:
         """Of the last play, per response channel of the iteration space: the part of the
-        response's change since the play before that the model did not predict
-        (:func:`~shakerlab.twr.update.prediction_error`); None after the first play.
+        response's change since the play before that the model did not predict, over the
+        replication band (:func:`~shakerlab.twr.update.prediction_error`); None after the
+        first play.
 
         It bounds what any step of this model can do: where a fraction ``eps`` of a
         correction's effect is unpredicted, the error of a channel cannot be expected to

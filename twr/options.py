@@ -154,6 +154,12 @@ class ReplicationOptions:
             model update pools.
         update_regularisation: weight of the current model in the update, relative to
             the data.
+        update_limit: trust region of the secant update: at every line it changes the
+            model by at most this fraction of the model's own (Frobenius) norm. Where
+            the drive barely moved (the edges of the band, where the inverse is faded
+            out) the secant condition divides the response's noise by a vanishing
+            change of drive; unbounded, the model grew there to 1e25 on the simulated
+            rig and its corrections near the band edge vanished.
         stop: stop criteria (tolerance on the true RMS ratio, patience, divergence).
         divergence_gain: factor on the gain after a diverging iteration.
         guard_bandwidth: width (Hz) of the bands the divergence guard compares. A
@@ -186,6 +192,7 @@ class ReplicationOptions:
     model_update: str | None = "secant"
     update_lines: int = 12
     update_regularisation: float = 0.1
+    update_limit: float = 0.5
     stop: StopCriteria = field(default_factory=StopCriteria)
     divergence_gain: float = 0.5
     guard_bandwidth: float = 1.0
@@ -222,6 +229,7 @@ class ReplicationOptions:
                f"model_update {self.model_update!r} is not 'secant', 'reestimate' or None")
         _check(self.update_lines >= 1 and self.update_regularisation >= 0,
                "update_lines >= 1 and update_regularisation >= 0 required")
+        _check(bool(self.update_limit > 0), f"update_limit must be > 0, got {self.update_limit!r}")
         _check(0 < self.divergence_gain < 1, "divergence_gain must lie in (0, 1)")
         _check(self.guard_bandwidth >= 0, "guard_bandwidth must be >= 0 Hz")
         _check(self.wohler_exponent > 0, "wohler_exponent must be > 0")

@@ -153,6 +153,7 @@ def secant_update(
     *,
     half_width: int = 12,
     regularisation: float = 0.1,
+    limit: float | None = None,
 ) -> ComplexArray:
     """Broyden-type (secant) update of a fine-grid FRF from one change of drive and response.
 
@@ -169,6 +170,10 @@ def secant_update(
         h: ``(n_lines, n_resp, n_drive)`` current model at consecutive DFT lines.
         delta_drive: ``(n_lines, n_drive)`` change of the drive spectrum.
         delta_response: ``(n_lines, n_resp)`` change of the response spectrum.
+        limit: trust region: ``dH`` is scaled down at the lines where its Frobenius norm
+            exceeds ``limit`` times that of ``H`` (None: unbounded). Where the drive
+            barely moved, ``dR`` is mostly the noise of two plays and the secant
+            condition divides it by a vanishing ``dD``.
 
     Returns the updated ``(n_lines, n_resp, n_drive)`` model.
     """
@@ -176,7 +181,12 @@ def secant_update(
     res = np.asarray(delta_response) - np.einsum("frd,fd->fr", h, d)
     a = d[:, :, None] * d.conj()[:, None, :]            # (L, nd, nd) = dD dD^H
     b = res[:, :, None] * d.conj()[:, None, :]          # (L, nr, nd) = res dD^H
-    return h + pooled_solve(a, b, half_width=half_width, regularisation=regularisation)
+    dh = pooled_solve(a, b, half_width=half_width, regularisation=regularisation)
+    if limit is not None:
+        size = np.linalg.norm(dh, axis=(1, 2))
+        bound = limit * np.linalg.norm(h, axis=(1, 2))
+        dh = dh * np.minimum(1.0, bound / np.maximum(size, np.finfo(float).tiny))[:, None, None]
+    return np.asarray(h + dh)
 
 
 def prediction_error(
