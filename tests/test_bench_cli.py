@@ -46,3 +46,25 @@ def test_every_area_names_a_function_that_takes_quick() -> None:
         func = getattr(importlib.import_module(module_name), func_name)
         assert callable(func), area
         assert "quick" in inspect.signature(func).parameters, area
+
+
+def _seeded(quick: bool = False, seed: int = 13) -> dict[str, float]:
+    return {"seed": float(seed)}
+
+
+def _plain(quick: bool = False) -> dict[str, float]:
+    return {"quick": float(quick)}
+
+
+def test_seed_reaches_the_areas_that_take_one(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(bench, "BENCHMARKS", {"seeded": f"{__name__}:_seeded", "plain": f"{__name__}:_plain"})
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--seed", "14", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())["sections"]
+    assert doc["seeded"]["seed"]["value"] == 14.0 and doc["plain"]["quick"]["value"] == 1.0
+    assert main(["bench", "--quick", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["sections"]["seeded"]["seed"]["value"] == 13.0
+    import inspect
+
+    from shakerlab.twr.robustness import bench_robustness
+    assert inspect.signature(bench_robustness).parameters["seed"].default == 13

@@ -153,7 +153,10 @@ class ReplicationOptions:
         update_lines: half-width (lines of the record's DFT) of the neighbourhood the
             model update pools.
         update_regularisation: weight of the current model in the update, relative to
-            the data.
+            the data (the mean ``|dD|^2`` of the pooled lines). 0.3 was better on two
+            robustness families (final worst DOF over tolerance median 6.30 -> 5.90 and
+            6.27 -> 5.74) but learnt a uniform 60 % model error on the linear plant in 12+
+            plays instead of 7 (a model reused on a changed specimen), so 0.1 stays.
         update_limit: trust region of the secant update: at every line it changes the
             model by at most this fraction of the model's own (Frobenius) norm. Where
             the drive barely moved (the edges of the band, where the inverse is faded

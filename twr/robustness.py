@@ -498,11 +498,12 @@ def plan(*, quick: bool, out: Path, seed: int = 13) -> _Plan:
     return _Plan(variants, targets, pairs, rejected)
 
 
-def bench_robustness(quick: bool = False, *, out: Path | None = None, **kw: Any) -> dict[str, Any]:
-    """``shakerlab bench --only robustness``: the distribution over the family (module docstring)."""
+def bench_robustness(quick: bool = False, *, out: Path | None = None, seed: int = 13, **kw: Any) -> dict[str, Any]:
+    """``shakerlab bench --only robustness [--seed N]``: the distribution over the family (module
+    docstring); ``seed`` draws the Latin-hypercube rig variants (:func:`plan`)."""
     with tempfile.TemporaryDirectory(prefix="shakerlab-robustness-") as tmp:
         folder = out or Path(tmp)
-        p = plan(quick=quick, out=folder)
+        p = plan(quick=quick, out=folder, seed=seed)
         cases = []
         for k, (vi, ti) in enumerate(p.pairs, 1):
             c = run_case(p.variants[vi], p.targets[ti], **kw)

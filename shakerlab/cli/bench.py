@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import os
 import platform
 from typing import Any
@@ -33,6 +34,9 @@ def register(sub: Any) -> None:
     p.add_argument("--quick", action="store_true", help="shorter runs (CI smoke)")
     p.add_argument("--only", action="append", choices=sorted(BENCHMARKS), help="run only these areas")
     p.add_argument("--json", metavar="PATH", help="write results as JSON ('-' for stdout)")
+    p.add_argument("--seed", type=int, metavar="N",
+                   help="seed of the robustness family's Latin-hypercube rig variants (default 13); another "
+                        "seed draws rigs nothing was tuned on")
     p.set_defaults(func=bench_command)
 
 
@@ -82,7 +86,10 @@ def bench_command(args: argparse.Namespace) -> int:
         console.print(f"[bold]bench {area}[/bold] ...")
         try:
             func = getattr(importlib.import_module(module_name), func_name)
-            sections[area] = _normalise(func(quick=args.quick))
+            kw: dict[str, Any] = {"quick": args.quick}
+            if args.seed is not None and "seed" in inspect.signature(func).parameters:
+                kw["seed"] = args.seed
+            sections[area] = _normalise(func(**kw))
         except Exception as exc:   # one area that cannot run does not lose the others' results
             reason = _not_run(exc)
             console.print(f"bench {area}: not run: {reason}", markup=False, soft_wrap=True)
