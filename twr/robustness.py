@@ -572,8 +572,8 @@ def summarise(cases: list[dict[str, Any]], rejected: Sequence[str] = ()) -> dict
         me = np.array([c["model_error_median"] for c in ok if c.get("model_error_median") is not None])
         if me.size:
             rows["model error of a correction (median over the plays, worst channel)"] = {
-                "value": dist(me), "goal": "what a step of the model can do: the error shrinks by at most "
-                                           "about this factor per play"}
+                "value": dist(me), "goal": "what a step of the model can do: each play leaves at least about "
+                                           "this fraction of the error"}
         cl = np.array([c["classic_over_ours"] for c in ok if "classic_over_ours" in c])
         if cl.size:
             rows["classic TWR / ours after 6 plays"] = {"value": dist(cl, "{:.1f}"), "goal": "median >= 2",

@@ -2,8 +2,8 @@
 line-by-line correction through the inverse (:func:`correction`, :func:`correct_drive`),
 the return-to-rest pulses in the pads (:class:`ReturnToRest`, :func:`return_to_rest`),
 the secant (Broyden-type) model update (:func:`secant_update`) and the model error of a
-correction (:func:`prediction_error`). Pure functions of
-arrays; :class:`~shakerlab.twr.iteration.Replication` applies them."""
+correction (:func:`prediction_error`). Pure functions of arrays;
+:class:`~shakerlab.twr.iteration.Replication` applies them."""
 
 from __future__ import annotations
 
