@@ -703,9 +703,10 @@ class Replication:
         replication band (:func:`~shakerlab.twr.update.prediction_error`); None after the
         first play.
 
-        It bounds what any step of this model can do: where a fraction ``eps`` of a
-        correction's effect is unpredicted, the error of a channel cannot be expected to
-        shrink by more than about ``eps`` per play, whatever the gain."""
+        Near 0 the corrections do what the model expects (up to the noise over the
+        change); near 1 the model predicts little of what they do; above 1 they do more
+        harm than good. It is the model that computed the change that is judged, before
+        the play's own model update."""
         if self._model_error is None:
             return None
         return {n: float(e) for n, e in zip(self.space.response_names, self._model_error, strict=True)}

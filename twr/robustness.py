@@ -26,8 +26,8 @@ nominal rig file. This benchmark measures it on what a lab meets instead:
   and the final worst DOF, the largest growth of the worst DOF over the best so far,
   the **model error** of the engine's corrections (per play, the part of the response's
   change that the model did not predict, :attr:`Replication.model_error`; its median
-  over the plays, worst channel, says how fast any step of that model can converge
-  there), and the **classic-TWR baseline** on the same identification (per-line SVD
+  over the plays, worst channel: how well the model knows the rig where the iteration
+  moves it), and the **classic-TWR baseline** on the same identification (per-line SVD
   pseudo-inverse of the sensor-space FRF, fixed gain 0.5, no model update, no
   divergence guard: thesis eq. 7.1-7.2 as the thesis used them).
 
@@ -572,8 +572,8 @@ def summarise(cases: list[dict[str, Any]], rejected: Sequence[str] = ()) -> dict
         me = np.array([c["model_error_median"] for c in ok if c.get("model_error_median") is not None])
         if me.size:
             rows["model error of a correction (median over the plays, worst channel)"] = {
-                "value": dist(me), "goal": "what a step of the model can do: each play leaves at least about "
-                                           "this fraction of the error"}
+                "value": dist(me), "goal": "0: the model predicts what its corrections do; 1: it predicts "
+                                           "nothing of it"}
         cl = np.array([c["classic_over_ours"] for c in ok if "classic_over_ours" in c])
         if cl.size:
             rows["classic TWR / ours after 6 plays"] = {"value": dist(cl, "{:.1f}"), "goal": "median >= 2",
