@@ -48,8 +48,8 @@ def test_every_area_names_a_function_that_takes_quick() -> None:
         assert "quick" in inspect.signature(func).parameters, area
 
 
-def _seeded(quick: bool = False, seed: int = 13) -> dict[str, float]:
-    return {"seed": float(seed)}
+def _seeded(quick: bool = False, seed: int = 13, jobs: int = 1) -> dict[str, float]:
+    return {"seed": float(seed), "jobs": float(jobs)}
 
 
 def _plain(quick: bool = False) -> dict[str, float]:
@@ -59,12 +59,20 @@ def _plain(quick: bool = False) -> dict[str, float]:
 def test_seed_reaches_the_areas_that_take_one(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(bench, "BENCHMARKS", {"seeded": f"{__name__}:_seeded", "plain": f"{__name__}:_plain"})
     out = tmp_path / "bench.json"
-    assert main(["bench", "--quick", "--seed", "14", "--json", str(out)]) == 0
+    assert main(["bench", "--quick", "--seed", "14", "--jobs", "2", "--json", str(out)]) == 0
     doc = json.loads(out.read_text())["sections"]
     assert doc["seeded"]["seed"]["value"] == 14.0 and doc["plain"]["quick"]["value"] == 1.0
+    assert doc["seeded"]["jobs"]["value"] == 2.0
     assert main(["bench", "--quick", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["sections"]["seeded"]["seed"]["value"] == 13.0
     import inspect
 
     from shakerlab.twr.robustness import bench_robustness
     assert inspect.signature(bench_robustness).parameters["seed"].default == 13
+
+
+@pytest.mark.parametrize("value", ["0", "two"])
+def test_jobs_that_are_not_a_count_are_a_cli_error(value: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "--jobs", value])
+    assert exc.value.code == 2 and "--jobs" in capsys.readouterr().err

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from shakerlab.errors import ShakerlabError
 from shakerlab.rig import bundled_rig_path
 from shakerlab.rig import load as load_rig
 from shakerlab.twr import robustness as rb
@@ -88,5 +89,32 @@ def test_one_case_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-def]
     np.testing.assert_allclose(out["engine_floor"], floor, rtol=0.35, atol=0.002)
     assert len(out["per_play"]) == 2 and out["first_worst"] == pytest.approx(max(out["per_play"][0]))
     assert len(out["classic_worst"]) == 2
+    # one correction, one model error per DOF
+    assert len(out["model_error"]) == 1 and list(out["model_error"][0]) == out["names"]
+    assert out["model_error_median"] == pytest.approx(max(out["model_error"][0].values()))
     rows = rb.summarise([out])
     assert "plays to tolerance" in rows and "classic TWR / ours after 6 plays" in rows
+    assert any(k.startswith("model error") for k in rows)
+
+
+def _fake_case(variant, case, **kw):  # type: ignore[no-untyped-def]
+    import os
+
+    return {"rig": variant.name, "target": case.name, "status": "error", "reason": f"pid {os.getpid()}"}
+
+
+def test_jobs_run_the_cases_in_workers_and_keep_the_plan_order(monkeypatch, capsys) -> None:  # type: ignore[no-untyped-def]
+    import os
+
+    monkeypatch.setattr(rb, "run_case", _fake_case)     # the workers are forked: they see it too
+    one = rb.bench_robustness(quick=True, jobs=1)
+    two = rb.bench_robustness(quick=True, jobs=2)
+    order = [(c["rig"], c["target"]) for c in one["_details"]["cases"]]
+    assert order == [(c["rig"], c["target"]) for c in two["_details"]["cases"]]
+    assert order == [("heavy-slow", "dominant-z-40s"), ("light-soft", "XVIII-s2-40s"), ("variant-01", "shocks-40s")]
+    assert {c["reason"] for c in one["_details"]["cases"]} == {f"pid {os.getpid()}"}
+    assert f"pid {os.getpid()}" not in {c["reason"] for c in two["_details"]["cases"]}
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("robustness case")]
+    assert [ln.split(":")[0] for ln in lines] == [f"robustness case {k}/3" for k in (1, 2, 3)] * 2
+    with pytest.raises(ShakerlabError, match="jobs must be >= 1"):
+        rb.bench_robustness(quick=True, jobs=0)

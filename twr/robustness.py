@@ -498,19 +498,37 @@ def plan(*, quick: bool, out: Path, seed: int = 13) -> _Plan:
     return _Plan(variants, targets, pairs, rejected)
 
 
-def bench_robustness(quick: bool = False, *, out: Path | None = None, seed: int = 13, **kw: Any) -> dict[str, Any]:
-    """``shakerlab bench --only robustness [--seed N]``: the distribution over the family (module
-    docstring); ``seed`` draws the Latin-hypercube rig variants (:func:`plan`)."""
+def bench_robustness(quick: bool = False, *, out: Path | None = None, seed: int = 13, jobs: int = 1,
+                     **kw: Any) -> dict[str, Any]:
+    """``shakerlab bench --only robustness [--seed N] [--jobs N]``: the distribution over the
+    family (module docstring); ``seed`` draws the Latin-hypercube rig variants (:func:`plan`),
+    ``jobs`` runs that many cases at once in worker processes (every case is seeded on its
+    own, so the numbers do not depend on it)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    if jobs < 1:
+        raise ShakerlabError(f"robustness jobs must be >= 1, got {jobs}")
     with tempfile.TemporaryDirectory(prefix="shakerlab-robustness-") as tmp:
         folder = out or Path(tmp)
         p = plan(quick=quick, out=folder, seed=seed)
-        cases = []
-        for k, (vi, ti) in enumerate(p.pairs, 1):
-            c = run_case(p.variants[vi], p.targets[ti], **kw)
-            cases.append(c)
-            # a line per case as it ends (the full family takes an hour or more)
-            print(f"robustness case {k}/{len(p.pairs)}: {_case_line(c)}", file=sys.stderr, flush=True)
+        args = [(p.variants[vi], p.targets[ti]) for vi, ti in p.pairs]
+        if jobs == 1:
+            results = (run_case(v, t, **kw) for v, t in args)
+            cases = _reported(results, len(args))
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                futures = [pool.submit(run_case, v, t, **kw) for v, t in args]
+                cases = _reported((f.result() for f in futures), len(args))
     return summarise(cases, p.rejected)
+
+
+def _reported(results: Any, n: int) -> list[dict[str, Any]]:
+    """The cases in plan order, a line for each as it ends (the full family takes a while)."""
+    cases = []
+    for k, c in enumerate(results, 1):
+        cases.append(c)
+        print(f"robustness case {k}/{n}: {_case_line(c)}", file=sys.stderr, flush=True)
+    return cases
 
 
 def _case_line(c: dict[str, Any]) -> str:
@@ -558,7 +576,10 @@ def summarise(cases: list[dict[str, Any]], rejected: Sequence[str] = ()) -> dict
         growth = np.array([c["largest_growth"] for c in ok])
 
         def dist(a: FloatArray, fmt: str = "{:.2f}") -> str:
-            return (f"median {fmt.format(np.median(a))}, p90 {fmt.format(np.percentile(a, 90))}, "
+            # plays to tolerance are inf where a case never reached it: interpolating between
+            # two of them would give nan, so the percentile is then an observed value
+            method = "linear" if np.all(np.isfinite(a)) else "higher"
+            return (f"median {fmt.format(np.median(a))}, p90 {fmt.format(np.percentile(a, 90, method=method))}, "
                     f"worst {fmt.format(np.max(a))}")
 
         rows["cases reaching the tolerance within 6 plays"] = {

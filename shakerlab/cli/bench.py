@@ -37,7 +37,20 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=int, metavar="N",
                    help="seed of the robustness family's Latin-hypercube rig variants (default 13); another "
                         "seed draws rigs nothing was tuned on")
+    p.add_argument("--jobs", type=_jobs, metavar="N",
+                   help="robustness cases run at once in worker processes (default 1; the numbers do not "
+                        "depend on it)")
     p.set_defaults(func=bench_command)
+
+
+def _jobs(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--jobs takes a whole number of processes, not {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"--jobs must be at least 1, got {n}")
+    return n
 
 
 def machine() -> dict[str, Any]:
@@ -87,8 +100,10 @@ def bench_command(args: argparse.Namespace) -> int:
         try:
             func = getattr(importlib.import_module(module_name), func_name)
             kw: dict[str, Any] = {"quick": args.quick}
-            if args.seed is not None and "seed" in inspect.signature(func).parameters:
-                kw["seed"] = args.seed
+            params = inspect.signature(func).parameters
+            for key in ("seed", "jobs"):
+                if getattr(args, key) is not None and key in params:
+                    kw[key] = getattr(args, key)
             sections[area] = _normalise(func(**kw))
         except Exception as exc:   # one area that cannot run does not lose the others' results
             reason = _not_run(exc)
