@@ -578,8 +578,8 @@ def summarise(cases: list[dict[str, Any]], rejected: Sequence[str] = ()) -> dict
         def dist(a: FloatArray, fmt: str = "{:.2f}") -> str:
             # plays to tolerance are inf where a case never reached it: interpolating between
             # two of them would give nan, so the percentile is then an observed value
-            method = "linear" if np.all(np.isfinite(a)) else "higher"
-            return (f"median {fmt.format(np.median(a))}, p90 {fmt.format(np.percentile(a, 90, method=method))}, "
+            p90 = np.percentile(a, 90) if np.all(np.isfinite(a)) else np.percentile(a, 90, method="higher")
+            return (f"median {fmt.format(np.median(a))}, p90 {fmt.format(p90)}, "
                     f"worst {fmt.format(np.max(a))}")
 
         rows["cases reaching the tolerance within 6 plays"] = {
