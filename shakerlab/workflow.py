@@ -325,6 +325,8 @@ def history_rows(run: RunFile) -> list[dict[str, Any]]:
     relative to its tolerance too, the gain the engine used (the shape of convergence), and
     the largest model error of the play's change (:attr:`Replication.model_error`, None for
     the first play) with its channel: what limits the convergence when it stalls."""
+    from shakerlab.twr.records import worst_model_error
+
     rows = []
     for k in run.iteration_indices():
         channels, dofs, summary = run.iteration_indicators(k)
@@ -334,14 +336,13 @@ def history_rows(run: RunFile) -> list[dict[str, Any]]:
             continue
         j = int(np.argmax(ind.rms_ratio))
         tol = summary.get("tolerance", {}).get(kind)
-        errors = summary.get("model_error") or {}
-        missed = max(errors, key=errors.__getitem__) if errors else None
+        missed = worst_model_error(summary.get("model_error"))
         rows.append({"iteration": int(k), "worst_rms_error_ratio": float(ind.rms_ratio[j]),
                      "worst_name": str(ind.names[j]), "gain": float(summary.get("gain_scale", 1.0)),
                      "worst_over_tolerance": float(np.max(ind.rms_ratio / np.asarray(tol)))
                      if tol is not None else None,
-                     "model_error": float(errors[missed]) if missed is not None else None,
-                     "model_error_name": missed})
+                     "model_error": missed[1] if missed else None,
+                     "model_error_name": missed[0] if missed else None})
     return rows
 
 

@@ -682,17 +682,16 @@ class Replication:
         self._model_error = None
         if self._h is None:
             return
+        mode = self.options.model_update
         if previous is not None:
             dd = d_spec - previous[0]
             dr = r_spec - previous[1]
             self._model_error = prediction_error(self._h, dd, dr, self._in_band)
-        mode = self.options.model_update
-        if mode == "secant":
-            if previous is not None:
+            if mode == "secant":
                 self._set_fine_model(secant_update(self._h, dd, dr, half_width=self.options.update_lines,
                                                    regularisation=self.options.update_regularisation,
                                                    limit=self.options.update_limit))
-        elif mode is not None:
+        if mode == "reestimate":
             self._pairs.append((d_spec, r_spec))
             self._set_fine_model(self._reestimated())
 

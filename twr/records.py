@@ -4,7 +4,7 @@ measurement floor :class:`NoiseFloor`), one play of the iteration
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -97,6 +97,15 @@ class Identification:
             "frf": {"lines": self.frf.n_freq, "inputs": list(self.frf.input_names),
                     "outputs": list(self.frf.output_names), **self.frf.metadata},
         }
+
+
+def worst_model_error(errors: Mapping[str, float] | None) -> tuple[str, float] | None:
+    """The channel with the largest model error and its value (:attr:`IterationResult.model_error`,
+    or the same dict as a run file's iteration summary holds it); None for none."""
+    if not errors:
+        return None
+    name = max(errors, key=errors.__getitem__)
+    return name, float(errors[name])
 
 
 @dataclass(frozen=True)

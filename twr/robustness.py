@@ -401,6 +401,7 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
     """One rig x target case (see the module docstring). Returns a plain record."""
     from shakerlab.simulator import SimulatorBackend
     from shakerlab.twr.iteration import Replication
+    from shakerlab.twr.records import worst_model_error
 
     rig, target = variant.rig, case.target
     out: dict[str, Any] = {"rig": variant.name, "rig_file": str(variant.path), "rig_params": variant.params,
@@ -441,7 +442,8 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
                 final_worst=float(np.max(per_dof[best_k])), final_ratio_to_tolerance=ratio[best_k],
                 largest_growth=_growth(worst), identification_s=ident.played_duration,
                 model_error=missed,
-                model_error_median=float(np.median([max(m.values()) for m in missed])) if missed else None,
+                model_error_median=float(np.median([w[1] for m in missed if (w := worst_model_error(m))]))
+                if missed else None,
             )
             if baseline:
                 classic = Replication(rig, backend, target, **classic_options(plays))

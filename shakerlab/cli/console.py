@@ -72,11 +72,10 @@ class RichProgress(Progress):
         ind = result.indicators
         cells = "  ".join(f"{n} {v:.4f}" for n, v in zip(ind.names, ind.rms_ratio, strict=True))
         flag = f"  ({result.status})" if result.status else ""
-        missed = ""
-        errors = getattr(result, "model_error", None)
-        if errors:
-            name = max(errors, key=errors.__getitem__)
-            missed = f"; model error {errors[name]:.2f} ({name})"
+        from shakerlab.twr.records import worst_model_error
+
+        worst = worst_model_error(getattr(result, "model_error", None))
+        missed = f"; model error {worst[1]:.2f} ({worst[0]})" if worst else ""
         self.console.print(f"  iteration {result.iteration}: true RMS error ratio  {cells}{missed}{flag}")
 
 
