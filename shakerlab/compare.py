@@ -84,7 +84,9 @@ def indicator_rows(ind: Indicators, floor: Any = None, tolerance: Any = None) ->
     comfort values, ``weighting``, ``weighted_rms_target``, ``weighted_rms_response``,
     ``vdv_target``, ``vdv_response``; with ``floor`` and ``tolerance`` (per channel, a
     replication's), ``floor`` (the measurement floor) and ``tolerance`` (what the channel is
-    judged against)."""
+    judged against); with the error shares, ``error_band`` (the band holding most of the
+    channel's error energy, :meth:`Indicators.error_location`), ``error_band_share`` and
+    ``error_band_target_share`` (the shares of the error and of the target in it)."""
     rows = []
     for j, name in enumerate(ind.names):
         row: dict[str, Any] = {
@@ -101,6 +103,9 @@ def indicator_rows(ind: Indicators, floor: Any = None, tolerance: Any = None) ->
             row["floor"] = float(floor[j])
         if tolerance is not None:
             row["tolerance"] = float(tolerance[j])
+        if ind.error_share is not None:
+            _name, band, e_share, t_share = ind.error_location(name)
+            row.update(error_band=band, error_band_share=e_share, error_band_target_share=t_share)
         if ind.weighted_rms is not None and ind.vdv is not None and ind.weightings is not None:
             row.update(weighting=ind.weightings[j],
                        weighted_rms_target=float(ind.weighted_rms[0][j]),

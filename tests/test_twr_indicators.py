@@ -79,6 +79,45 @@ def test_psd_error_per_band_in_db() -> None:
     np.testing.assert_allclose(ind.psd_error_db[1, 1], 0.0, atol=1e-9)
 
 
+def test_error_share_locates_the_error_in_its_band() -> None:
+    """Target 2.44 Hz (amplitude 1) + 19.5 Hz (0.3); response 0.9 of the 2.44 Hz line and the
+    19.5 Hz line exact, plus 0.3 of a line at 29.3 Hz the target lacks: the error is
+    0.1 sin(2.44 Hz) - 0.3 sin(29.3 Hz), energies 0.01 : 0.09."""
+    t = _target()
+    f3 = 600 * FS / N                                       # 29.3 Hz
+    r = t.copy()
+    r[:, 0] = 0.9 * np.sin(2 * np.pi * 50 * FS / N * T) + 0.3 * np.sin(2 * np.pi * 400 * FS / N * T) \
+        + 0.3 * np.sin(2 * np.pi * f3 * T)
+    ind = compute_indicators(t, r, FS, names=["z", "x"], psd_bands=(0.3, 5.0, 40.0),
+                             fatigue=False, comfort=False)
+    assert ind.error_share is not None and ind.target_share is not None
+    np.testing.assert_allclose(ind.error_share[:, 0], [0.1, 0.9], rtol=1e-9)
+    np.testing.assert_allclose(ind.target_share[:, 0], [1 / 1.09, 0.09 / 1.09], rtol=1e-9)
+    # channel x matches its target exactly: no error to locate, shares 0; the target all at 19.5 Hz
+    np.testing.assert_array_equal(ind.error_share[:, 1], [0.0, 0.0])
+    np.testing.assert_allclose(ind.target_share[:, 1], [0.0, 1.0], atol=1e-12)
+    assert ind.error_location() == ("z", "5-40 Hz", pytest.approx(0.9), pytest.approx(0.09 / 1.09))
+    # off the target's bands: z's 5-40 Hz band holds 8.3 % of its target, so at a 5 % threshold
+    # nothing of z is off target, at 10 % its 5-40 Hz error is: 0.3 / sqrt(1.09) of the target's RMS
+    np.testing.assert_allclose(ind.off_target_error(0.05), [0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(ind.off_target_error(0.10)[0], 0.3 / np.sqrt(1.09), rtol=1e-9)
+    assert "error share per band" in ind.table() and " 90.0 ( 8.3)" in ind.table()
+    back = type(ind).from_dict(ind.to_dict())
+    np.testing.assert_array_equal(back.error_share, ind.error_share)
+    np.testing.assert_array_equal(back.target_share, ind.target_share)
+    # indicators from a run file written before the shares: absent, and said so
+    old = ind.to_dict()
+    del old["error_share"], old["target_share"]
+    legacy = type(ind).from_dict(old)
+    assert legacy.error_share is None and "error share" not in legacy.table()
+    with pytest.raises(SignalError, match="no error shares"):
+        legacy.error_location()
+    with pytest.raises(SignalError, match="no error shares"):
+        legacy.off_target_error()
+    with pytest.raises(SignalError, match="no channel 'yaw'"):
+        ind.error_location("yaw")
+
+
 def test_fatigue_damage_ratio_from_rainflow() -> None:
     rng = np.random.default_rng(0)
     t = band_limit(rng.standard_normal((N, 2)), FS, (0.5, 30.0))

@@ -92,8 +92,16 @@ def test_one_case_end_to_end(tmp_path) -> None:  # type: ignore[no-untyped-def]
     # one correction, one model error per DOF
     assert len(out["model_error"]) == 1 and list(out["model_error"][0]) == out["names"]
     assert out["model_error_median"] == pytest.approx(max(out["model_error"][0].values()))
+    # where the final worst DOF's error lies: the largest of 6 band shares (so >= 1/6)
+    loc = out["final_error_location"]
+    assert loc["name"] in out["names"] and loc["band"].endswith(" Hz")
+    assert 1 / 6 <= loc["error_share"] <= 1 and 0 <= loc["target_share"] <= 1
     rows = rb.summarise([out])
     assert "plays to tolerance" in rows and "classic TWR / ours after 6 plays" in rows
+    assert "where the final worst DOF's error lies" in rows
+    assert 0 <= out["first_off_target"] <= out["first_worst"]
+    assert "first play's worst DOF, error off the target's bands alone" in rows
+    assert f"{loc['name']}'s error" in rows[f"{out['rig']} x {out['target']}"]["value"]
     assert any(k.startswith("model error") for k in rows)
 
 

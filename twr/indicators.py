@@ -11,6 +11,12 @@ the result and printed in every table), channel by channel, with ``e = t - r``:
 * **response energy ratio** ``sum r^2 / sum t^2`` (thesis eq. 7.4 as printed) and the
   **response RMS ratio** ``sqrt(sum r^2 / sum t^2)``;
 * **PSD error** per frequency band, dB: ``10 log10(power_r / power_t)`` in the band;
+* **error share** per frequency band: the part of a channel's error energy ``sum e^2``
+  that lies in the band, beside the **target share** (the same for ``t``). Where the
+  error lives tells what it is: an error in the bands that hold the target is the target
+  not yet matched; most of it in a band the target barely reaches is motion the rig
+  makes of its own (its non-linearities exciting its modes), which the per-line inverse
+  cancels only as well as it predicts what its corrections do there;
 * **peak ratio** ``max|r| / max|t|`` and **peak error** ``max|e| / max|t|``;
 * **relative fatigue damage** ``D_r / D_t`` with ``D = sum_cycles n S^m`` from rainflow
   counting (the ``rainflow`` package, ASTM E1049 four-point method) and Basquin
@@ -36,6 +42,7 @@ from shakerlab.twr.inverse import band_window
 __all__ = [
     "DEFAULT_BAND",
     "DEFAULT_PSD_BANDS",
+    "OFF_TARGET_SHARE",
     "Indicators",
     "StopCriteria",
     "band_limit",
@@ -51,6 +58,9 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 DEFAULT_BAND: tuple[float, float] = (0.3, 40.0)
+#: a PSD band holding less than this share of a channel's target energy is "off the
+#: target": an error there is motion the rig makes of its own, not target left unmatched
+OFF_TARGET_SHARE = 0.05
 #: band edges (Hz) of the PSD error table; clipped to the replication band
 DEFAULT_PSD_BANDS: tuple[float, ...] = (0.3, 1.0, 2.0, 4.0, 8.0, 16.0, 40.0)
 
@@ -133,8 +143,11 @@ def _fmt(v: float, width: int = 9) -> str:
 class Indicators:
     """Error indicators of one response against its target (module docstring).
 
-    All arrays are per channel, in :attr:`names` order, except ``psd_error_db``
-    ``(n_bands, n_channels)`` with band edges :attr:`psd_bands` (Hz).
+    All arrays are per channel, in :attr:`names` order, except ``psd_error_db``,
+    ``error_share`` and ``target_share``, ``(n_bands, n_channels)`` with band edges
+    :attr:`psd_bands` (Hz). A share is a fraction of the channel's energy in the
+    replication band (each column sums to 1); the shares are absent (None) in
+    indicators read from a run file written before they existed.
     """
 
     band: tuple[float, float]
@@ -150,6 +163,8 @@ class Indicators:
     peak_error: FloatArray
     psd_bands: tuple[float, ...]
     psd_error_db: FloatArray
+    error_share: FloatArray | None = None
+    target_share: FloatArray | None = None
     damage_ratio: FloatArray | None = None
     wohler_exponent: float = 5.0
     weightings: tuple[str, ...] | None = None
@@ -177,7 +192,8 @@ class Indicators:
         Keys are the attribute names; ``band`` is ``band_hz``. Per-channel arrays are
         ``{channel: value}``; ``psd_error_db`` is ``{channel: [dB per band]}`` with the
         band edges in ``psd_bands``; the comfort pairs are ``weighted_rms_target`` /
-        ``weighted_rms_response`` and ``vdv_target`` / ``vdv_response``;
+        ``weighted_rms_response`` and ``vdv_target`` / ``vdv_response``; ``error_share``
+        and ``target_share`` are ``{channel: [fraction per band]}`` like the PSD error;
         ``worst_rms_ratio`` and ``overall_rms_ratio`` are the derived scalars (for a
         reader without shakerlab). Optional values are left out when absent.
         """
@@ -202,6 +218,9 @@ class Indicators:
             "worst_rms_ratio": self.worst_rms_ratio,
             "overall_rms_ratio": self.overall_rms_ratio,
         }
+        for key, share in (("error_share", self.error_share), ("target_share", self.target_share)):
+            if share is not None:
+                out[key] = {n: [float(v) for v in share[:, j]] for j, n in enumerate(self.names)}
         if self.damage_ratio is not None:
             out["damage_ratio"] = per(self.damage_ratio)
         if self.weightings is not None:
@@ -234,6 +253,10 @@ class Indicators:
                 return arr(key) if key in data else None
 
             psd = data["psd_error_db"]
+
+            def bands(key: str) -> FloatArray:
+                return np.array([[float(v) for v in data[key][n]] for n in names], dtype=np.float64
+                                ).reshape(len(names), -1).T
             weighted = (arr("weighted_rms_target"), arr("weighted_rms_response")) \
                 if "weighted_rms_target" in data else None
             vdv = (arr("vdv_target"), arr("vdv_response")) if "vdv_target" in data else None
@@ -246,8 +269,9 @@ class Indicators:
                 response_energy_ratio=arr("response_energy_ratio"),
                 response_rms_ratio=arr("response_rms_ratio"), peak_ratio=arr("peak_ratio"),
                 peak_error=arr("peak_error"), psd_bands=tuple(float(e) for e in data["psd_bands"]),
-                psd_error_db=np.array([[float(v) for v in psd[n]] for n in names], dtype=np.float64
-                                      ).reshape(len(names), -1).T,
+                psd_error_db=bands("psd_error_db"),
+                error_share=bands("error_share") if "error_share" in data else None,
+                target_share=bands("target_share") if "target_share" in data else None,
                 damage_ratio=opt("damage_ratio"), wohler_exponent=float(data.get("wohler_exponent", 5.0)),
                 weightings=weightings, weighted_rms=weighted, vdv=vdv, extra=dict(data.get("extra", {})),
             )
@@ -283,7 +307,46 @@ class Indicators:
             f"{lo:g}-{hi:g} Hz" for lo, hi in zip(self.psd_bands[:-1], self.psd_bands[1:], strict=True))]
         for j, name in enumerate(self.names):
             psd.append(f"{name:>9}: " + "  ".join(f"{v:+7.2f}" for v in self.psd_error_db[:, j]))
+        if self.error_share is not None and self.target_share is not None:
+            psd.append("error share per band, % of the channel's error energy (the target's share):")
+            for j, name in enumerate(self.names):
+                psd.append(f"{name:>9}: " + "  ".join(
+                    f"{100 * e:5.1f} ({100 * t:4.1f})"
+                    for e, t in zip(self.error_share[:, j], self.target_share[:, j], strict=True)))
         return "\n".join(lines + psd)
+
+    def off_target_error(self, share: float = OFF_TARGET_SHARE) -> FloatArray:
+        """Per channel, the true RMS error ratio counted over the PSD bands that hold less
+        than ``share`` of the channel's target energy only: ``RMS(e) / RMS(t)`` times the
+        square root of the error shares there. Above 1, the error in bands the target
+        barely reaches (the rig's own motion, or the model's mismatch there) already makes
+        the response worse than no drive at all.
+
+        Raises:
+            SignalError: the shares are absent (a run file written before them).
+        """
+        if self.error_share is None or self.target_share is None:
+            raise SignalError("these indicators carry no error shares (a run file written before them)")
+        off = np.sum(np.where(self.target_share < share, self.error_share, 0.0), axis=0)
+        return np.asarray(self.rms_ratio * np.sqrt(off), dtype=np.float64)
+
+    def error_location(self, channel: str | None = None) -> tuple[str, str, float, float]:
+        """Where a channel's error lies: ``(channel, band label, error share, target share)``
+        for the band holding the largest share of its error energy. ``channel`` defaults to
+        the one with the largest true RMS ratio.
+
+        Raises:
+            SignalError: the shares are absent, or no such channel.
+        """
+        if self.error_share is None or self.target_share is None:
+            raise SignalError("these indicators carry no error shares (a run file written before them)")
+        name = channel if channel is not None else self.names[int(np.argmax(self.rms_ratio))]
+        if name not in self.names:
+            raise SignalError(f"no channel {name!r} in the indicators; they hold {list(self.names)}")
+        j = self.names.index(name)
+        b = int(np.argmax(self.error_share[:, j]))
+        label = f"{self.psd_bands[b]:g}-{self.psd_bands[b + 1]:g} Hz"
+        return name, label, float(self.error_share[b, j]), float(self.target_share[b, j])
 
 
 def _psd_bands(band: tuple[float, float], bands: Sequence[float] | None) -> tuple[float, ...]:
@@ -342,11 +405,19 @@ def compute_indicators(
     f = np.fft.rfftfreq(n, 1.0 / sample_rate)
     pt = np.abs(np.fft.rfft(t, axis=0)) ** 2
     pr = np.abs(np.fft.rfft(r, axis=0)) ** 2
+    pe = np.abs(np.fft.rfft(e, axis=0)) ** 2
     psd = np.empty((len(edges) - 1, t.shape[1]))
+    e_band = np.empty_like(psd)
+    t_band = np.empty_like(psd)
     for b, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
         sel = (f >= lo) & (f < hi) if b < len(edges) - 2 else (f >= lo) & (f <= hi)
+        e_band[b], t_band[b] = pe[sel].sum(axis=0), pt[sel].sum(axis=0)
         with np.errstate(divide="ignore", invalid="ignore"):
-            psd[b] = 10.0 * np.log10(pr[sel].sum(axis=0) / pt[sel].sum(axis=0))
+            psd[b] = 10.0 * np.log10(pr[sel].sum(axis=0) / t_band[b])
+    # a zero error (a response equal to its target) has no location: its shares are 0
+    e_total = e_band.sum(axis=0)
+    error_share = np.divide(e_band, e_total, out=np.zeros_like(e_band), where=e_total > 0)
+    target_share = t_band / t_band.sum(axis=0)
     dmg = None
     if fatigue:
         dmg = damage(r, wohler_exponent) / damage(t, wohler_exponent)
@@ -370,6 +441,7 @@ def compute_indicators(
         energy_ratio=er, rms_ratio=np.sqrt(er), response_energy_ratio=rr,
         response_rms_ratio=np.sqrt(rr), peak_ratio=np.max(np.abs(r), axis=0) / tmax,
         peak_error=np.max(np.abs(e), axis=0) / tmax, psd_bands=edges, psd_error_db=psd,
+        error_share=error_share, target_share=target_share,
         damage_ratio=dmg, wohler_exponent=float(wohler_exponent), weightings=weightings,
         weighted_rms=aw, vdv=vd,
     )

@@ -29,7 +29,11 @@ nominal rig file. This benchmark measures it on what a lab meets instead:
   over the plays, worst channel: how well the model knows the rig where the iteration
   moves it), and the **classic-TWR baseline** on the same identification (per-line SVD
   pseudo-inverse of the sensor-space FRF, fixed gain 0.5, no model update, no
-  divergence guard: thesis eq. 7.1-7.2 as the thesis used them).
+  divergence guard: thesis eq. 7.1-7.2 as the thesis used them), and **where the
+  final worst DOF's error lies**: the PSD band holding most of its error energy, beside
+  the share of the target that band holds (:meth:`Indicators.error_location`); most of
+  the error in a band with almost none of the target is the rig's own motion, which no
+  amount of target matching removes.
 
 Every play of a case has fresh sensor noise (:class:`~shakerlab.simulator.SimulatorBackend`
 ``noise="fresh"``), as on a real rig: an engine cannot fit the noise of a repeated play.
@@ -51,6 +55,7 @@ from numpy.typing import NDArray
 
 from shakerlab.errors import ShakerlabError
 from shakerlab.kinematics import DOF_NAMES
+from shakerlab.twr.indicators import OFF_TARGET_SHARE
 from shakerlab.windows import half_cosine_window
 
 if TYPE_CHECKING:
@@ -418,9 +423,10 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
                 out.update(status="unreachable", reason=reason)
                 return out
             ident = rep.identify()
-            worst, names, per_dof, gains, missed = [], [], [], [], []
+            worst, names, per_dof, gains, missed, inds = [], [], [], [], [], []
             for res in rep.iterate():
                 ind = res.indicators
+                inds.append(ind)
                 per_dof.append(ind.rms_ratio.tolist())
                 worst.append(float(ind.rms_ratio.max()))
                 names.append(ind.names[int(np.argmax(ind.rms_ratio))])
@@ -434,6 +440,11 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
             ratio = [float(np.max(np.asarray(r) / tol)) for r in per_dof]
             reached = next((k + 1 for k, r in enumerate(ratio) if r <= 1.0), None)
             best_k = int(np.argmin(ratio))
+            # the worst DOF against its tolerance in the best play, and where its error lies
+            worst_dof = rep._target_names[int(np.argmax(np.asarray(per_dof[best_k]) / tol))]
+            dof, band, e_share, t_share = inds[best_k].error_location(worst_dof)
+            first = inds[0]
+            first_off = first.off_target_error()
             out.update(
                 status="ok", names=list(rep._target_names), floor=floor.tolist(), tolerance=tol.tolist(),
                 engine_floor=None if rep.floor is None else rep.floor.tolist(),
@@ -441,6 +452,8 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
                 plays=len(worst), plays_to_tolerance=reached, first_worst=worst[0],
                 final_worst=float(np.max(per_dof[best_k])), final_ratio_to_tolerance=ratio[best_k],
                 largest_growth=_growth(worst), identification_s=ident.played_duration,
+                final_error_location={"name": dof, "band": band, "error_share": e_share, "target_share": t_share},
+                first_off_target=float(first_off[int(np.argmax(first.rms_ratio))]),
                 model_error=missed,
                 model_error_median=float(np.median([w[1] for m in missed if (w := worst_model_error(m))]))
                 if missed else None,
@@ -547,7 +560,15 @@ def _outcome(c: dict[str, Any]) -> str:
             f"final {c['final_worst']:.3f} ({c['final_ratio_to_tolerance']:.2f} x tol), "
             f"first {c['first_worst']:.2f}, growth {100 * c['largest_growth']:.0f} %, "
             f"classic/ours {c.get('classic_over_ours', float('nan')):.1f}, "
-            f"model error {_fmt(c.get('model_error_median'))}")
+            f"model error {_fmt(c.get('model_error_median'))}{_location(c)}")
+
+
+def _location(c: dict[str, Any]) -> str:
+    loc = c.get("final_error_location")
+    if loc is None:
+        return ""
+    return (f"; {loc['name']}'s error {100 * loc['error_share']:.0f} % in {loc['band']} "
+            f"(target {100 * loc['target_share']:.1f} %)")
 
 
 def _fmt(x: float | None) -> str:
@@ -597,6 +618,20 @@ def summarise(cases: list[dict[str, Any]], rejected: Sequence[str] = ()) -> dict
             rows["model error of a correction (median over the plays, worst channel)"] = {
                 "value": dist(me), "goal": "0: the model predicts what its corrections do; 1: it predicts "
                                            "nothing of it"}
+        locs = [c["final_error_location"] for c in ok if c.get("final_error_location")]
+        if locs:
+            own = [loc for loc in locs if loc["target_share"] < OFF_TARGET_SHARE]
+            rows["where the final worst DOF's error lies"] = {
+                "value": f"in {len(own)} of {len(locs)} cases mostly in a band holding < "
+                         f"{100 * OFF_TARGET_SHARE:.0f} % of the target (the rig's own motion); "
+                         f"error share there {dist(np.array([loc['error_share'] for loc in locs]))}",
+                "goal": "a diagnosis, not a goal"}
+        off = np.array([c["first_off_target"] for c in ok if "first_off_target" in c])
+        if off.size:
+            rows["first play's worst DOF, error off the target's bands alone"] = {
+                "value": f"{dist(off)}; above 1 (worse than no drive from the error there alone) "
+                         f"in {int(np.sum(off > 1))} of {off.size}",
+                "goal": "a diagnosis: the error the first drive leaves where the target has almost nothing"}
         cl = np.array([c["classic_over_ours"] for c in ok if "classic_over_ours" in c])
         if cl.size:
             rows["classic TWR / ours after 6 plays"] = {"value": dist(cl, "{:.1f}"), "goal": "median >= 2",

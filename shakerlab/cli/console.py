@@ -93,8 +93,10 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
 
 LEGEND = ("RMS err = true RMS error ratio sqrt(sum e^2/sum t^2); energy 7.3 = sum e^2/sum t^2 (thesis "
           "eq. 7.3); resp RMS = sqrt(sum r^2/sum t^2); resp en. 7.4 = sum r^2/sum t^2 (eq. 7.4); aw = "
-          "weighted RMS (m/s^2, rad/s^2); VDV in m/s^1.75 over the record; target and response "
-          "band-limited alike.")
+          "weighted RMS (m/s^2, rad/s^2); VDV in m/s^1.75 over the record; error mostly in = the band "
+          "holding most of the error energy, its share, and the target's share of that band (an error "
+          "where the target has almost nothing is motion the rig makes of its own); target and "
+          "response band-limited alike.")
 
 
 def print_indicator_tables(console: Any, tables: Sequence[tuple[str, Sequence[dict[str, Any]]]],
@@ -109,8 +111,14 @@ def print_indicator_tables(console: Any, tables: Sequence[tuple[str, Sequence[di
         t.add_column("", justify="right", overflow="fold")
         for header, _key, _fmt in COLUMNS:
             t.add_column(header, justify="right", overflow="fold")
+        located = any("error_band" in r for r in rows)
+        if located:
+            t.add_column("error mostly in", justify="right", overflow="fold")
         for r in rows:
             cells = [format(r[k], f) if k in r else "-" for _h, k, f in COLUMNS]
+            if located:
+                cells.append(f"{r['error_band']} {100 * r['error_band_share']:.0f} % "
+                             f"(tgt {100 * r['error_band_target_share']:.1f} %)" if "error_band" in r else "-")
             if tolerance is not None:
                 colour = "green" if r["rms_error_ratio"] <= tolerance else "red"
                 cells[0] = f"[{colour}]{cells[0]}[/]"

@@ -91,8 +91,13 @@ _INDICATOR_COLUMNS: tuple[tuple[str, str], ...] = (
 )
 
 
-def _indicator_entries(ind: Indicators) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, Any]]]:
-    """``({name: {key: value}}, {name: {band: dB}})``: the table rows and the PSD-error rows."""
+_Entries = dict[str, dict[str, Any]]
+
+
+def _indicator_entries(ind: Indicators) -> tuple[_Entries, _Entries, _Entries]:
+    """``({name: {key: value}}, {name: {band: dB}}, {name: {band: "error % (target %)"}})``:
+    the table rows, the PSD-error rows and the error-share rows (empty when the
+    indicators carry no shares)."""
     d = ind.to_dict()
     rows: dict[str, dict[str, Any]] = {n: {} for n in ind.names}
     for key, _label in _INDICATOR_COLUMNS:
@@ -104,7 +109,12 @@ def _indicator_entries(ind: Indicators) -> tuple[dict[str, dict[str, Any]], dict
     bands = [f"{lo:g}–{hi:g} Hz" for lo, hi in zip(edges[:-1], edges[1:], strict=True)]
     psd = {n: dict(zip(bands, (float(v) for v in ind.psd_error_db[:, j]), strict=True))
            for j, n in enumerate(ind.names)}
-    return rows, psd
+    share: _Entries = {}
+    if ind.error_share is not None and ind.target_share is not None:
+        share = {n: {b: f"{100 * e:.1f} % ({100 * t:.1f} %)"
+                     for b, e, t in zip(bands, ind.error_share[:, j], ind.target_share[:, j], strict=True)}
+                 for j, n in enumerate(ind.names)}
+    return rows, psd, share
 
 
 def _indicator_sections(rec: _Played, tolerance: float) -> tuple[list[str], list[str]]:
@@ -115,11 +125,14 @@ def _indicator_sections(rec: _Played, tolerance: float) -> tuple[list[str], list
     for title, ind, labels in (("Per DOF", rec.dofs, _DOF_LABELS), ("Per channel", rec.channels, None)):
         if ind is None:
             continue
-        rows, psd = _indicator_entries(ind)
+        rows, psd, share = _indicator_entries(ind)
         (lead if ind is rec.dofs else rest).extend([f"<h3>{title}</h3>", _metrics_table(rows, tolerance, labels)])
         if any(psd.values()):
             rest += [f"<h3>{title}: PSD error per band, 10 log10(P_response/P_target) [dB]</h3>",
                      _metrics_table(psd, tolerance, labels)]
+        if any(share.values()):
+            rest += [f"<h3>{title}: where the error lies, share of the error energy per band "
+                     "(the target's share)</h3>", _metrics_table(share, tolerance, labels)]
     if not lead:          # no DOFs in the run: the channels lead
         lead, rest = rest[:2], rest[2:]
     return lead, rest
