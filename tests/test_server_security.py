@@ -7,7 +7,6 @@ Traffic only ever goes to 127.0.0.1: the CURVE server binds all interfaces
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import time
@@ -31,23 +30,25 @@ def keys(tmp_path_factory):
     return {"server": server, "allowed": allowed, "intruder": intruder, "clients": d / "clients"}
 
 
-def _port_is_free(port: int) -> bool:
-    with socket.socket() as s:
-        try:
-            s.bind(("0.0.0.0", port))
-        except OSError:
-            return False
-    return True
-
-
 @pytest.mark.parametrize("bind", ["tcp://0.0.0.0:{port}", "tcp://*:{port}", "tcp://[::]:{port}"])
-def test_non_loopback_bind_without_curve_is_refused(rig, bind: str) -> None:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+def test_non_loopback_bind_without_curve_is_refused(rig, bind: str, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    # every socket bind is recorded: a refused configuration binds nothing at all (a check
+    # that the port is still free afterwards could race another test binding it)
+    bound: list[str] = []
+    real_bind = zmq.Socket.bind
+
+    def recording_bind(self, addr):  # type: ignore[no-untyped-def]
+        bound.append(addr)
+        return real_bind(self, addr)
+
+    monkeypatch.setattr(zmq.Socket, "bind", recording_bind)
+    port = 5599
     with pytest.raises(ServerConfigError, match="not a loopback address and CURVE is not configured"):
         RigServer(supervised(open_backend("sim", rig)), bind=bind.format(port=port))
-    assert _port_is_free(port)                      # nothing was bound
+    assert bound == []
+    # the recorder sees the binds a started server makes (so the empty list above means something)
+    with RigServer(supervised(open_backend("sim", rig)), bind="tcp://127.0.0.1:*"):
+        assert "tcp://127.0.0.1:*" in bound
     # a loopback command socket with an exposed telemetry socket is refused as well
     with pytest.raises(ServerConfigError, match="refusing to bind tcp://0.0.0.0"):
         RigServer(supervised(open_backend("sim", rig)), bind="tcp://127.0.0.1:*",
