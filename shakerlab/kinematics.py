@@ -128,10 +128,22 @@ def leg_vectors(rig: Rig | Geometry, poses: ArrayLike) -> FloatArray:
     return _leg_vectors_by_axis(_geometry(rig), p).transpose(0, 2, 1)
 
 
+#: records of more poses than this go through the compiled kernel
+#: (:func:`shakerlab.kinematics_jit.leg_lengths`, ~10x faster on a drive record)
+COMPILED_FROM = 4096
+
+
 def inverse(rig: Rig | Geometry, poses: ArrayLike) -> FloatArray:
     """Inverse kinematics: poses ``(N, 6)`` (or ``(6,)``) to leg lengths ``(N, 6)`` (or ``(6,)``), m."""
     p, single = _as_poses(poses)
-    a = _leg_vectors_by_axis(_geometry(rig), p)
+    g = _geometry(rig)
+    if p.shape[0] > COMPILED_FROM:
+        from shakerlab.kinematics_jit import leg_lengths
+
+        return np.asarray(leg_lengths(np.ascontiguousarray(p), np.ascontiguousarray(g.platform_joints),
+                                      np.ascontiguousarray(g.base_joints),
+                                      np.ascontiguousarray(g.home_translation, dtype=np.float64)))
+    a = _leg_vectors_by_axis(g, p)
     lengths = np.sqrt(np.einsum("nik,nik->nk", a, a))
     return lengths[0] if single else lengths
 

@@ -33,7 +33,8 @@ A *history group* has attribute ``sample_rate`` (Hz) and dataset ``data``
 ``descriptions`` (:mod:`shakerlab.io.h5group`).
 
 The ``indicators`` JSON of an iteration is ``{"iteration", "gain_scale", "best",
-"status", "correction_time_s", "play_time_s", "indicator_time_s", "channels", "dofs"}``;
+"status", "correction_time_s", "play_time_s", "indicator_time_s", "update_time_s", "model_error",
+"channels", "dofs"}``;
 of the verification ``{"best_iteration", "span": [first sample, samples], "band_hz",
 "channels", "dofs"}``. ``channels`` (per sensor channel) and ``dofs`` (per DOF) are
 :meth:`shakerlab.twr.indicators.Indicators.to_dict` objects: ``{"band_hz", "names",

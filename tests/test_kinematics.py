@@ -51,6 +51,22 @@ def test_leg_length_is_distance_between_joints(rig):
     np.testing.assert_allclose(kin.inverse(rig, pose), expected, rtol=0, atol=1e-14)
 
 
+def test_long_records_take_the_compiled_kernel_with_the_same_lengths(rig):
+    """A drive record (more than COMPILED_FROM poses) goes through the numba kernel: every
+    pose's legs are still the joint distances computed one by one."""
+    rng = np.random.default_rng(3)
+    poses = random_workspace_poses(rig, kin.COMPILED_FROM + 7, rng)
+    lengths = kin.inverse(rig, poses)
+    for i in (0, 1234, kin.COMPILED_FROM + 6):
+        r = kin.rotation_matrix(poses[i, 3:])
+        t = poses[i, :3] + [0, 0, rig.home_height]
+        expected = [np.linalg.norm(t + r @ rig.platform_joints[k] - rig.base_joints[k]) for k in range(6)]
+        np.testing.assert_allclose(lengths[i], expected, rtol=0, atol=1e-14)
+    # and the whole record agrees with the numpy form (chunks short enough to take it)
+    chunks = [kin.inverse(rig, poses[i:i + 1000]) for i in range(0, len(poses), 1000)]
+    np.testing.assert_allclose(lengths, np.vstack(chunks), rtol=0, atol=1e-14)
+
+
 def test_ik_fk_round_trip_1000_poses(rig):
     rng = np.random.default_rng(7)
     poses = random_workspace_poses(rig, 1000, rng)

@@ -32,6 +32,32 @@ def test_truncation_matches_numpy_pinv() -> None:
                                rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.parametrize("n_out", [4, 6])
+def test_mixed_conditioning_matches_weighted_pinv_line_by_line(n_out: int) -> None:
+    """Lines inverted without the SVD (all singular values kept) and lines truncated by it,
+    side by side, square and tall: each equals numpy's pinv of the weighted line, times W."""
+    rng = np.random.default_rng(4)
+    spectra = [[1.0, 0.5, 0.2, 0.05], [1.0, 0.3, 1e-2, 2e-3], [2.0, 1.0, 0.5, 1e-4],
+               [1.0, 1.0, 1.0, 1.0], [1.0, 0.5, 1e-3 * 0.999, 1e-6], [3.0, 1e-3 * 3.0 * 1.001, 1e-5, 0.0]]
+    lines = []
+    for sv in spectra:
+        u, _ = np.linalg.qr(_random((n_out, 4), int(rng.integers(100))))
+        v, _ = np.linalg.qr(_random((4, 4), int(rng.integers(100))))
+        lines.append((u * np.array(sv)) @ v.conj().T)
+    h = np.array(lines)
+    w = np.linspace(0.5, 2.0, n_out)
+    inv = pseudo_inverse(h, rcond=1e-3, output_weights=w)
+    for k in range(len(h)):
+        ref = np.linalg.pinv(w[:, None] * h[k], rcond=1e-3) * w[None, :]
+        np.testing.assert_allclose(inv[k], ref, rtol=1e-8, atol=1e-8 * np.abs(ref).max())
+    # an exactly singular line (a zero row: no direct inverse anywhere) beside regular ones
+    h[0, 0, :] = 0.0
+    inv = pseudo_inverse(h, rcond=1e-3, output_weights=w)
+    for k in range(len(h)):
+        ref = np.linalg.pinv(w[:, None] * h[k], rcond=1e-3) * w[None, :]
+        np.testing.assert_allclose(inv[k], ref, rtol=1e-8, atol=1e-8 * np.abs(ref).max())
+
+
 def test_tikhonov_filter_factors() -> None:
     s = np.array([2.0, 0.5, 0.01])
     h = np.diag(s).astype(complex)[None]

@@ -83,6 +83,7 @@ def bench_replication(
                 "correction_time_s": res.correction_time,
                 "play_time_s": res.play_time,
                 "indicator_time_s": res.indicator_time,
+                "update_time_s": res.update_time,
                 "gain_scale": res.gain_scale,
                 "status": res.status,
             } for res in done.iterations]
@@ -111,7 +112,10 @@ def bench_replication(
 
 def bench_compute(repeats: int = 5) -> dict[str, Any]:
     """Time one drive correction (6 x 65 536 samples: the correction, the legs through the
-    kinematics and their rounding onto the setpoint grid) and one H1 estimate (6 + 6 x 2^17)."""
+    kinematics and their rounding onto the setpoint grid), the engine's whole computation
+    between two plays (learning from the play: model error, secant update, the model's
+    inverse; then the correction, the legs and the envelope check of the next drive) and
+    one H1 estimate (6 + 6 x 2^17)."""
     from shakerlab import rig as rigfile
     from shakerlab.signals import Channel, TimeHistory
     from shakerlab.simulator.linear import LinearPlant
@@ -139,6 +143,25 @@ def bench_compute(repeats: int = 5) -> dict[str, Any]:
                             rest=rep._rest)
         on_grid(rep.space.legs(new), step, order=rep.options.setpoint_shaping)   # as played
         times.append(time.perf_counter() - t0)
+    # between two plays: the last play (drive d1 -> response r1) after one before it (d0 -> r0)
+    rng = np.random.default_rng(1)
+    d0 = correct_drive(drive, error, rep._hinv, rep.lines, gain=rep._gain, taper=rep.taper, rest=rep._rest)
+    d1 = correct_drive(d0, 0.2 * error, rep._hinv, rep.lines, gain=rep._gain, taper=rep.taper, rest=rep._rest)
+    r0 = rep._desired * 0.7 + 1e-3 * rng.standard_normal(rep._desired.shape)
+    r1 = rep._desired * 0.9 + 1e-3 * rng.standard_normal(rep._desired.shape)
+    h_start = rep._h
+    assert h_start is not None
+    play = []
+    for _ in range(repeats):
+        rep._set_fine_model(h_start)
+        rep._previous = None
+        rep._update_model(d0, r0)
+        t0 = time.perf_counter()
+        rep._update_model(d1, r1)
+        new = correct_drive(d1, error, rep._hinv, rep.lines, gain=rep._gain, taper=rep.taper, rest=rep._rest)
+        legs = on_grid(rep.space.legs(new), step, order=rep.options.setpoint_shaping)
+        rep._check_envelope(legs, "corrected drive")
+        play.append(time.perf_counter() - t0)
     rng = np.random.default_rng(0)
     u = rng.standard_normal((2**17, 6))
     y = u @ rng.standard_normal((6, 6))
@@ -151,6 +174,7 @@ def bench_compute(repeats: int = 5) -> dict[str, Any]:
         "correction_6x65536_s": float(np.median(times)),
         "correction_goal_s": 0.05,
         "correction_record_samples": int(rep.n_record),
+        "engine_per_play_6x65536_s": float(np.median(play)),
         "frf_estimation_6x6x2^17_s": float(np.median(est)),
         "frf_estimation_goal_s": 1.0,
     }
@@ -170,6 +194,10 @@ def bench_twr(quick: bool = False, conditions: Sequence[str] = ("IX", "XIV", "XV
     rows: dict[str, Any] = {
         "drive correction 6 x 65536": {"value": compute["correction_6x65536_s"] * 1e3, "unit": "ms",
                                        "goal": "<= 50", "ok": compute["correction_6x65536_s"] <= 0.05},
+        "engine compute between two plays 6 x 65536 (model error, secant update, inverse, "
+        "correction, kinematics, grid, envelope)": {
+            "value": compute["engine_per_play_6x65536_s"] * 1e3, "unit": "ms", "goal": "<= 50",
+            "ok": compute["engine_per_play_6x65536_s"] <= 0.05},
         "H1 estimate 6+6 x 2^17": {"value": compute["frf_estimation_6x6x2^17_s"], "unit": "s",
                                    "goal": "<= 1", "ok": compute["frf_estimation_6x6x2^17_s"] <= 1.0},
     }
@@ -189,7 +217,8 @@ def bench_twr(quick: bool = False, conditions: Sequence[str] = ("IX", "XIV", "XV
                 "value": ver["energy_ratio (eq. 7.3)"][dof], "goal": f"thesis TWR {thesis[dof][0]:.4f}"}
         ident = run["identification"]
         rows[f"{c}: identification wall time"] = {"value": ident["play_time_s"] + ident["compute_time_s"], "unit": "s"}
-        per_it = [it["correction_time_s"] + it["play_time_s"] + it["indicator_time_s"] for it in run["iterations"]]
+        per_it = [it["correction_time_s"] + it["play_time_s"] + it["indicator_time_s"] + it["update_time_s"]
+                  for it in run["iterations"]]
         rows[f"{c}: time per iteration (play + compute)"] = {"value": float(np.mean(per_it)), "unit": "s"}
     rows["_details"] = {"compute": compute, "replication": runs,
                         "criterion": "true RMS ratio sqrt(sum e^2/sum t^2) <= 0.05 in every DOF and every "

@@ -83,19 +83,38 @@ def pseudo_inverse(
         raise SignalError(f"FRF data must be (n_f, n_out, n_in), got shape {a.shape}")
     if rcond < 0 or tikhonov < 0:
         raise SignalError(f"rcond ({rcond!r}) and tikhonov ({tikhonov!r}) must be >= 0")
-    n_f, n_out, _ = a.shape
+    n_f, n_out, n_in = a.shape
     w = np.ones(n_out) if output_weights is None else np.asarray(output_weights, dtype=float)
     if w.shape != (n_out,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
         raise SignalError(f"output weights must be {n_out} finite positive numbers")
     wa = a * w[None, :, None]
-    u, s, vh = np.linalg.svd(wa, full_matrices=False)
-    smax = s[:, :1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        filt = s / (s * s + (tikhonov * smax) ** 2)
-    filt = np.where((s > rcond * smax) & (s > 0), filt, 0.0)
-    filt = np.where(np.isfinite(filt), filt, 0.0)
-    # V diag(filt) U^H W
-    inv = (vh.conj().transpose(0, 2, 1) * filt[:, None, :]) @ u.conj().transpose(0, 2, 1)
+    inv = np.empty((n_f, n_in, n_out), dtype=np.complex128)
+    # A square line whose every singular value is kept, without a Tikhonov term, needs no
+    # SVD: its pseudo-inverse is its inverse. ||A||_F ||A^-1||_F bounds the condition number
+    # from above, so a line with the bound below 1 / rcond keeps all its singular values;
+    # the others (and tall, wide or Tikhonov-regularised models) take the SVD. The result
+    # is the same, in about a third of the time on a measured model (it is inverted again
+    # after every play).
+    fast = np.zeros(n_f, dtype=bool)
+    if tikhonov == 0 and n_out == n_in:
+        try:
+            direct = np.linalg.inv(wa)
+        except np.linalg.LinAlgError:       # an exactly singular line: the SVD everywhere
+            direct = None
+        if direct is not None:
+            bound = np.linalg.norm(wa, axis=(1, 2)) * np.linalg.norm(direct, axis=(1, 2))
+            fast = np.isfinite(bound) & (rcond * bound < 1.0)
+            inv[fast] = direct[fast]
+    slow = ~fast
+    if slow.any():
+        u, s, vh = np.linalg.svd(wa[slow], full_matrices=False)
+        smax = s[:, :1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            filt = s / (s * s + (tikhonov * smax) ** 2)
+        filt = np.where((s > rcond * smax) & (s > 0), filt, 0.0)
+        filt = np.where(np.isfinite(filt), filt, 0.0)
+        # V diag(filt) U^H
+        inv[slow] = (vh.conj().transpose(0, 2, 1) * filt[:, None, :]) @ u.conj().transpose(0, 2, 1)
     inv = inv * w[None, None, :]
     if window is not None:
         win = np.asarray(window, dtype=float)

@@ -202,6 +202,7 @@ class Replication:
         self._checked_legs: tuple[FloatArray, FloatArray] | None = None
         self._previous: tuple[ComplexArray, ComplexArray] | None = None      # (D, R) spectra on lines
         self._model_error: FloatArray | None = None  # per response channel, the last play's (model_error)
+        self._update_time = 0.0    # s, the last play's model error, update and inverse
         self._pairs: list[tuple[ComplexArray, ComplexArray]] = []
         self._finished: str | None = None
         self._opened = False       # the engine opened the backend (and closes it in release)
@@ -669,7 +670,9 @@ class Replication:
         if best:
             self._best = (overall, self._iteration, drive.copy(), error.copy())
         self._history.append(ind)
+        t0 = time.perf_counter()
         self._update_model(drive, r_space)
+        self._update_time = time.perf_counter() - t0
         self._last_error = error
         return ind, best
 
@@ -810,7 +813,7 @@ class Replication:
             play_time = time.perf_counter() - t1
             t2 = time.perf_counter()
             ind, best = self._absorb(drive, response)
-            ind_time = time.perf_counter() - t2
+            ind_time = time.perf_counter() - t2 - self._update_time
             status = stop_reason(self._history, self.options.stop, self._divergences, self.tolerances)
             if status is None and self.options.stop.max_iterations <= self._iteration:
                 status = "max_iterations"
@@ -820,7 +823,7 @@ class Replication:
                 response=response, indicators=ind, gain_scale=self._gain_scale, best=best,
                 model_error=self.model_error,
                 status=status, correction_time=self._correction_time, play_time=play_time,
-                indicator_time=ind_time)
+                indicator_time=ind_time, update_time=self._update_time)
             if status is not None:
                 self._finished = status
                 yield result

@@ -121,7 +121,12 @@ class IterationResult:
         gain_scale: factor the divergence guard applied to the gain for this drive.
         best: True when this is the best iteration so far (lowest overall error).
         status: the stop reason when this is the last iteration, else None.
-        correction_time, play_time, indicator_time: wall time, s.
+        correction_time, play_time, indicator_time: wall time, s: computing this drive
+            (correction, kinematics, setpoint grid, envelope), playing it, and its
+            indicators.
+        update_time: wall time, s, of learning from this play (model error, model update,
+            the model's inverse); with ``correction_time`` of the next play, the engine's
+            computation per play.
         model_error: per response channel of the iteration space, the part of the
             response's change since the previous play that the model did not predict
             (:attr:`Replication.model_error`); None for the first play.
@@ -139,12 +144,13 @@ class IterationResult:
     play_time: float
     indicator_time: float
     model_error: dict[str, float] | None = None
+    update_time: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         return {"iteration": self.iteration, "gain_scale": self.gain_scale, "best": self.best,
                 "status": self.status, "correction_time_s": self.correction_time,
                 "play_time_s": self.play_time, "indicator_time_s": self.indicator_time,
-                "model_error": self.model_error, "indicators": self.indicators.to_dict()}
+                "update_time_s": self.update_time, "model_error": self.model_error, "indicators": self.indicators.to_dict()}
 
 
 @dataclass(frozen=True)
