@@ -152,7 +152,7 @@ def bench_compute(repeats: int = 5) -> dict[str, Any]:
     h_start = rep._h
     assert h_start is not None
     play = []
-    for _ in range(repeats):
+    for k in range(repeats + 1):           # the first is a warm-up (caches, compiled kernels)
         rep._set_fine_model(h_start)
         rep._previous = None
         rep._update_model(d0, r0)
@@ -161,7 +161,8 @@ def bench_compute(repeats: int = 5) -> dict[str, Any]:
         new = correct_drive(d1, error, rep._hinv, rep.lines, gain=rep._gain, taper=rep.taper, rest=rep._rest)
         legs = on_grid(rep.space.legs(new), step, order=rep.options.setpoint_shaping)
         rep._check_envelope(legs, "corrected drive")
-        play.append(time.perf_counter() - t0)
+        if k:
+            play.append(time.perf_counter() - t0)
     rng = np.random.default_rng(0)
     u = rng.standard_normal((2**17, 6))
     y = u @ rng.standard_normal((6, 6))
