@@ -129,7 +129,7 @@ def leg_vectors(rig: Rig | Geometry, poses: ArrayLike) -> FloatArray:
 
 
 #: records of more poses than this go through the compiled kernel
-#: (:func:`shakerlab.kinematics_jit.leg_lengths`, ~10x faster on a drive record)
+#: (:func:`shakerlab.kinematics_jit.leg_lengths`, ~7x faster on a drive record)
 COMPILED_FROM = 4096
 
 

@@ -235,6 +235,17 @@ def test_replication_from_the_page_shows_iteration_rows_as_they_complete(replica
         stored = [float(v) for v in dofs.rms_ratio]
         shown = [float(c) for c in replication["cells"][k][1:1 + len(stored)]]
         assert shown == pytest.approx(stored, abs=6e-5), (k, shown, stored)
+        # then the worst, the status, the model error (from the second play on) and where the
+        # worst DOF's error lies, as the run file has them
+        model_cell, where_cell = replication["cells"][k][-2:]
+        missed = _summary.get("model_error")
+        if missed is None:
+            assert k == "1" and model_cell == "–", (k, model_cell)
+        else:
+            name = max(missed, key=missed.get)
+            assert model_cell == f"{name} {missed[name]:.2f}", (k, model_cell, missed)
+        _dof, band, e_share, t_share = dofs.error_location()
+        assert where_cell == f"{band} {100 * e_share:.0f} % (target {100 * t_share:.1f} %)", (k, where_cell)
 
 
 def test_page_shows_the_live_legs_of_the_rig(realtime_console, browser):

@@ -93,7 +93,7 @@ def pseudo_inverse(
     # SVD: its pseudo-inverse is its inverse. ||A||_F ||A^-1||_F bounds the condition number
     # from above, so a line with the bound below 1 / rcond keeps all its singular values;
     # the others (and tall, wide or Tikhonov-regularised models) take the SVD. The result
-    # is the same, in about a third of the time on a measured model (it is inverted again
+    # is the same, in a fifth of the time or less on a measured model (it is inverted again
     # after every play).
     fast = np.zeros(n_f, dtype=bool)
     if tikhonov == 0 and n_out == n_in:

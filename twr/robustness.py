@@ -31,9 +31,10 @@ nominal rig file. This benchmark measures it on what a lab meets instead:
   pseudo-inverse of the sensor-space FRF, fixed gain 0.5, no model update, no
   divergence guard: thesis eq. 7.1-7.2 as the thesis used them), and **where the
   final worst DOF's error lies**: the PSD band holding most of its error energy, beside
-  the share of the target that band holds (:meth:`Indicators.error_location`); most of
-  the error in a band with almost none of the target is the rig's own motion, which no
-  amount of target matching removes.
+  the share of the target that band holds (:meth:`Indicators.error_location`): most of
+  the error in a band with almost none of the target is motion the rig makes of its own
+  (or the model's mismatch there), not target left unmatched; and for the first play the
+  worst DOF's error counted over such bands alone (:meth:`Indicators.off_target_error`).
 
 Every play of a case has fresh sensor noise (:class:`~shakerlab.simulator.SimulatorBackend`
 ``noise="fresh"``), as on a real rig: an engine cannot fit the noise of a repeated play.
@@ -623,8 +624,8 @@ def summarise(cases: list[dict[str, Any]], rejected: Sequence[str] = ()) -> dict
             own = [loc for loc in locs if loc["target_share"] < OFF_TARGET_SHARE]
             rows["where the final worst DOF's error lies"] = {
                 "value": f"in {len(own)} of {len(locs)} cases mostly in a band holding < "
-                         f"{100 * OFF_TARGET_SHARE:.0f} % of the target (the rig's own motion); "
-                         f"error share there {dist(np.array([loc['error_share'] for loc in locs]))}",
+                         f"{100 * OFF_TARGET_SHARE:.0f} % of the target (the rig's own motion); the "
+                         f"largest band's share of the error {dist(np.array([loc['error_share'] for loc in locs]))}",
                 "goal": "a diagnosis, not a goal"}
         off = np.array([c["first_off_target"] for c in ok if "first_off_target" in c])
         if off.size:

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shakerlab.errors import ShakerlabError
+from shakerlab.twr.records import worst_model_error
 from shakerlab.workflow import Progress
 
 if TYPE_CHECKING:
@@ -112,8 +113,14 @@ class ConsoleProgress(Progress):
         values = [float(v) for v in ind.rms_ratio]
         job.names = [str(n) for n in ind.names]
         worst = int(np.argmax(values))
-        row = {"iteration": int(result.iteration), "values": values, "worst": job.names[worst],
-               "worst_value": values[worst], "status": result.status, "best": bool(result.best)}
+        row: dict[str, Any] = {"iteration": int(result.iteration), "values": values, "worst": job.names[worst],
+                               "worst_value": values[worst], "status": result.status, "best": bool(result.best)}
+        # how well the model knew the rig on the way here, and where the worst channel's error lies
+        missed = worst_model_error(getattr(result, "model_error", None))
+        row["model_error"] = None if missed is None else {"name": missed[0], "value": missed[1]}
+        if ind.error_share is not None:
+            _name, band, e_share, t_share = ind.error_location(job.names[worst])
+            row["error_location"] = {"band": band, "error_share": e_share, "target_share": t_share}
         job.rows.append(row)
         psd = None
         if self.rep is not None:

@@ -218,7 +218,8 @@
     if (!S.names.length && names && names.length) {
       S.names = names;
       document.querySelector("#iterations thead").innerHTML = "<tr><th>iteration</th>" +
-        names.map((n) => `<th>${esc(n)}</th>`).join("") + "<th>worst</th><th>status</th></tr>";
+        names.map((n) => `<th>${esc(n)}</th>`).join("") +
+        "<th>worst</th><th>status</th><th>model error</th><th>worst's error mostly in</th></tr>";
     }
     if (tolerance !== null && tolerance !== undefined) S.tolerance = tolerance;
     if (S.rows.some((r) => r.iteration === row.iteration)) return;
@@ -228,7 +229,11 @@
     tr.dataset.iteration = String(row.iteration);
     tr.innerHTML = `<td>${row.iteration}${row.best ? " ★" : ""}</td>` +
       row.values.map((v) => `<td class="${tol !== null && v <= tol ? "ok" : "bad"}">${v.toFixed(4)}</td>`).join("") +
-      `<td>${esc(row.worst)} ${row.worst_value.toFixed(4)}</td><td>${esc(row.status || "")}</td>`;
+      `<td>${esc(row.worst)} ${row.worst_value.toFixed(4)}</td><td>${esc(row.status || "")}</td>` +
+      `<td>${row.model_error ? `${esc(row.model_error.name)} ${row.model_error.value.toFixed(2)}` : "–"}</td>` +
+      `<td>${row.error_location ? `${esc(row.error_location.band)} ` +
+        `${(100 * row.error_location.error_share).toFixed(0)} % ` +
+        `(target ${(100 * row.error_location.target_share).toFixed(1)} %)` : "–"}</td>`;
     document.querySelector("#iterations tbody").appendChild(tr);
     drawConvergence();
   }
