@@ -144,6 +144,32 @@ def test_printed_error_ratios_are_those_of_the_stored_signals(replicated_run, re
         assert printed[d] == pytest.approx(ratios[j], rel=1e-3)
 
 
+def test_error_share_table_is_that_of_the_stored_signals(replicated_run, report: Path) -> None:  # type: ignore[no-untyped-def]
+    """The per-DOF "where the error lies" table: each band's share of the DOF's error energy
+    (and of its target's), recomputed here from the stored target and verification response."""
+    page = html.unescape(report.read_text(encoding="utf-8"))
+    table = re.search(r"<h3>Per DOF: where the error lies[^<]*</h3>.*?<table[^>]*>(.*?)</table>", page, re.S)
+    assert table is not None
+    bands = re.findall(r"<th>([0-9.]+)–([0-9.]+) Hz</th>", table.group(1))
+    assert bands and float(bands[0][0]) == BAND[0] and float(bands[-1][1]) == BAND[1]
+    v = stored_verification(replicated_run.run_path)
+    rig = rigmod.load()
+    sensors = v["response"][:, [v["r_names"].index(n) for n in rig.response_names]]
+    t = band_limit(v["target"], v["fs"])
+    e = t - band_limit(sensors @ np.linalg.pinv(sensor_matrix(rig)).T, v["fs"])
+    f = np.fft.rfftfreq(t.shape[0], 1 / v["fs"])
+    pe, pt = np.abs(np.fft.rfft(e, axis=0)) ** 2, np.abs(np.fft.rfft(t, axis=0)) ** 2
+    rows = dict(re.findall(r"<tr><th>([^<]+)</th>(.*?)</tr>", table.group(1), re.S))
+    for j, d in enumerate(DOFS):
+        label = next(k for k in rows if k.split(" ")[0] == d)
+        cells = re.findall(r"<td>([0-9.]+) % \(([0-9.]+) %\)</td>", rows[label])
+        assert len(cells) == len(bands)
+        for (lo, hi), (e_pct, t_pct) in zip(bands, cells, strict=True):
+            sel = (f >= float(lo)) & ((f < float(hi)) if float(hi) < BAND[1] else (f <= float(hi)))
+            assert float(e_pct) == pytest.approx(100 * pe[sel, j].sum() / pe[:, j].sum(), abs=0.06)
+            assert float(t_pct) == pytest.approx(100 * pt[sel, j].sum() / pt[:, j].sum(), abs=0.06)
+
+
 def test_comfort_table_sums_by_eq_2_5(report: Path) -> None:
     page = html.unescape(report.read_text(encoding="utf-8"))
     # comfort table: x y z, the ∑ row, roll pitch yaw; ∑ RMS = eq. 2.5 of the x, y, z rows
