@@ -102,6 +102,12 @@ def test_error_share_locates_the_error_in_its_band() -> None:
     np.testing.assert_allclose(ind.off_target_error(0.05), [0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(ind.off_target_error(0.10)[0], 0.3 / np.sqrt(1.09), rtol=1e-9)
     assert "error share per band" in ind.table() and " 90.0 ( 8.3)" in ind.table()
+    # the tables' rows: z says where its error lies; x, matched exactly, has nothing to locate
+    from shakerlab.compare import indicator_rows
+
+    rows = {r["name"]: r for r in indicator_rows(ind)}
+    assert rows["z"]["error_band"] == "5-40 Hz" and rows["z"]["error_band_share"] == pytest.approx(0.9)
+    assert "error_band" not in rows["x"]
     back = type(ind).from_dict(ind.to_dict())
     np.testing.assert_array_equal(back.error_share, ind.error_share)
     np.testing.assert_array_equal(back.target_share, ind.target_share)

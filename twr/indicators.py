@@ -333,7 +333,9 @@ class Indicators:
     def error_location(self, channel: str | None = None) -> tuple[str, str, float, float]:
         """Where a channel's error lies: ``(channel, band label, error share, target share)``
         for the band holding the largest share of its error energy. ``channel`` defaults to
-        the one with the largest true RMS ratio.
+        the one with the largest true RMS ratio. A channel without error (its response
+        equal to its target) has every share 0: its "location" is then the first band,
+        with share 0.
 
         Raises:
             SignalError: the shares are absent, or no such channel.
