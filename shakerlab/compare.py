@@ -103,8 +103,9 @@ def indicator_rows(ind: Indicators, floor: Any = None, tolerance: Any = None) ->
             row["floor"] = float(floor[j])
         if tolerance is not None:
             row["tolerance"] = float(tolerance[j])
-        if ind.error_share is not None and ind.error_share[:, j].sum() > 0:   # an exact match has no location
-            _name, band, e_share, t_share = ind.error_location(name)
+        located = ind.error_location(name) if ind.error_share is not None else None
+        if located is not None:
+            _name, band, e_share, t_share = located
             row.update(error_band=band, error_band_share=e_share, error_band_target_share=t_share)
         if ind.weighted_rms is not None and ind.vdv is not None and ind.weightings is not None:
             row.update(weighting=ind.weightings[j],

@@ -4,7 +4,9 @@
 :data:`~shakerlab.kinematics.COMPILED_FROM` poses to :func:`leg_lengths`; the engine maps
 every drive record (tens of thousands of poses) to leg setpoints between two plays, where
 the vectorised numpy form spends most of its time allocating ``(N, 3, 6)`` temporaries.
-Kept in its own module so that importing the kinematics does not import numba.
+Kept in its own module so that importing the kinematics does not import numba. The
+simulated hexapod's model (:mod:`shakerlab.simulator.model`) takes its rotation,
+:func:`rot9`, from here.
 """
 
 from __future__ import annotations
@@ -14,6 +16,18 @@ import math
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
+
+
+@njit(cache=True, inline="always")
+def rot9(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """``Rz(yaw) Ry(pitch) Rx(roll)`` as a row-major 9-tuple (kept in registers), the
+    convention of :func:`shakerlab.kinematics.rotation_matrix`."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+            sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+            -sp, cp * sr, cp * cr)
 
 
 @njit(cache=True)
@@ -27,12 +41,7 @@ def leg_lengths(poses: NDArray[np.float64], platform: NDArray[np.float64], base:
     n = poses.shape[0]
     out = np.empty((n, 6))
     for i in range(n):
-        cr, sr = math.cos(poses[i, 3]), math.sin(poses[i, 3])
-        cp, sp = math.cos(poses[i, 4]), math.sin(poses[i, 4])
-        cy, sy = math.cos(poses[i, 5]), math.sin(poses[i, 5])
-        r00, r01, r02 = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
-        r10, r11, r12 = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
-        r20, r21, r22 = -sp, cp * sr, cp * cr
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot9(poses[i, 3], poses[i, 4], poses[i, 5])
         tx = poses[i, 0] + home[0]
         ty = poses[i, 1] + home[1]
         tz = poses[i, 2] + home[2]

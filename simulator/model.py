@@ -39,6 +39,8 @@ import math
 import numpy as np
 from numba import njit
 
+from shakerlab.kinematics_jit import rot9
+
 # ----------------------------------------------------------------- state layout
 S_T = 0
 S_ANG = 3
@@ -129,17 +131,6 @@ def _sqrt_reg(dp: float, dpt: float) -> float:
         x = a / dpt
         r = math.sqrt(dpt) * x * (1.25 - 0.25 * x * x)
     return r if dp >= 0.0 else -r
-
-
-@njit(cache=True, inline="always")
-def rot9(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float, float, float, float, float, float]:
-    """``Rz(yaw) Ry(pitch) Rx(roll)`` as a row-major 9-tuple (kept in registers)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
-            sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
-            -sp, cp * sr, cp * cr)
 
 
 @njit(cache=True, inline="always")

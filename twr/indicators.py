@@ -315,6 +315,12 @@ class Indicators:
                     for e, t in zip(self.error_share[:, j], self.target_share[:, j], strict=True)))
         return "\n".join(lines + psd)
 
+    def _shares(self) -> tuple[FloatArray, FloatArray]:
+        """``(error_share, target_share)``, or the error that says they are absent."""
+        if self.error_share is None or self.target_share is None:
+            raise SignalError("these indicators carry no error shares (a run file written before them)")
+        return self.error_share, self.target_share
+
     def off_target_error(self, share: float = OFF_TARGET_SHARE) -> FloatArray:
         """Per channel, the true RMS error ratio counted over the PSD bands that hold less
         than ``share`` of the channel's target energy only: ``RMS(e) / RMS(t)`` times the
@@ -325,31 +331,29 @@ class Indicators:
         Raises:
             SignalError: the shares are absent (a run file written before them).
         """
-        if self.error_share is None or self.target_share is None:
-            raise SignalError("these indicators carry no error shares (a run file written before them)")
-        off = np.sum(np.where(self.target_share < share, self.error_share, 0.0), axis=0)
+        e_share, t_share = self._shares()
+        off = np.sum(np.where(t_share < share, e_share, 0.0), axis=0)
         return np.asarray(self.rms_ratio * np.sqrt(off), dtype=np.float64)
 
-    def error_location(self, channel: str | None = None) -> tuple[str, str, float, float]:
+    def error_location(self, channel: str | None = None) -> tuple[str, str, float, float] | None:
         """Where a channel's error lies: ``(channel, band label, error share, target share)``
-        for the band holding the largest share of its error energy. ``channel`` defaults to
-        the one with the largest true RMS ratio. A channel without error (its response
-        equal to its target) has every share 0: its "location" is then the first band,
-        with share 0.
+        for the band holding the largest share of its error energy; None for a channel
+        without error (its response equal to its target: nothing to locate). ``channel``
+        defaults to the one with the largest true RMS ratio.
 
         Raises:
             SignalError: the shares are absent, or no such channel.
         """
-        if self.error_share is None or self.target_share is None:
-            raise SignalError("these indicators carry no error shares (a run file written before them)")
+        e_share, t_share = self._shares()
         name = channel if channel is not None else self.names[int(np.argmax(self.rms_ratio))]
         if name not in self.names:
             raise SignalError(f"no channel {name!r} in the indicators; they hold {list(self.names)}")
         j = self.names.index(name)
-        b = int(np.argmax(self.error_share[:, j]))
+        if not e_share[:, j].sum() > 0:
+            return None
+        b = int(np.argmax(e_share[:, j]))
         label = f"{self.psd_bands[b]:g}-{self.psd_bands[b + 1]:g} Hz"
-        return name, label, float(self.error_share[b, j]), float(self.target_share[b, j])
-
+        return name, label, float(e_share[b, j]), float(t_share[b, j])
 
 def _psd_bands(band: tuple[float, float], bands: Sequence[float] | None) -> tuple[float, ...]:
     edges = list(DEFAULT_PSD_BANDS if bands is None else bands)

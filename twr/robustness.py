@@ -424,18 +424,17 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
                 out.update(status="unreachable", reason=reason)
                 return out
             ident = rep.identify()
-            worst, names, per_dof, gains, missed, inds = [], [], [], [], [], []
+            inds, gains, missed = [], [], []
             for res in rep.iterate():
-                ind = res.indicators
-                inds.append(ind)
-                per_dof.append(ind.rms_ratio.tolist())
-                worst.append(float(ind.rms_ratio.max()))
-                names.append(ind.names[int(np.argmax(ind.rms_ratio))])
+                inds.append(res.indicators)
                 gains.append(res.gain_scale)
                 if res.model_error is not None:
                     missed.append(res.model_error)
                 if res.iteration >= plays:
                     break
+            per_dof = [ind.rms_ratio.tolist() for ind in inds]
+            worst = [ind.worst_rms_ratio for ind in inds]
+            names = [ind.names[int(np.argmax(ind.rms_ratio))] for ind in inds]
             floor = measure_floor(backend, rep, rep.best_drive)
             tol = floor_tolerance(floor, 0.05)
             ratio = [float(np.max(np.asarray(r) / tol)) for r in per_dof]
@@ -443,7 +442,7 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
             best_k = int(np.argmin(ratio))
             # the worst DOF against its tolerance in the best play, and where its error lies
             worst_dof = rep._target_names[int(np.argmax(np.asarray(per_dof[best_k]) / tol))]
-            dof, band, e_share, t_share = inds[best_k].error_location(worst_dof)
+            located = inds[best_k].error_location(worst_dof)
             first = inds[0]
             first_off = first.off_target_error()
             out.update(
@@ -453,7 +452,8 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
                 plays=len(worst), plays_to_tolerance=reached, first_worst=worst[0],
                 final_worst=float(np.max(per_dof[best_k])), final_ratio_to_tolerance=ratio[best_k],
                 largest_growth=_growth(worst), identification_s=ident.played_duration,
-                final_error_location={"name": dof, "band": band, "error_share": e_share, "target_share": t_share},
+                final_error_location=None if located is None else dict(
+                    zip(("name", "band", "error_share", "target_share"), located, strict=True)),
                 first_off_target=float(first_off[int(np.argmax(first.rms_ratio))]),
                 model_error=missed,
                 model_error_median=float(np.median([w[1] for m in missed if (w := worst_model_error(m))]))

@@ -118,8 +118,9 @@ class ConsoleProgress(Progress):
         # how well the model knew the rig on the way here, and where the worst channel's error lies
         missed = worst_model_error(getattr(result, "model_error", None))
         row["model_error"] = None if missed is None else {"name": missed[0], "value": missed[1]}
-        if ind.error_share is not None and ind.error_share[:, worst].sum() > 0:
-            _name, band, e_share, t_share = ind.error_location(job.names[worst])
+        located = ind.error_location(job.names[worst]) if ind.error_share is not None else None
+        if located is not None:
+            _name, band, e_share, t_share = located
             row["error_location"] = {"band": band, "error_share": e_share, "target_share": t_share}
         job.rows.append(row)
         psd = None
