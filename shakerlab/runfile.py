@@ -335,6 +335,24 @@ class RunFile:
             g = self._identification_group(fh)
             return FRF.from_hdf5_group(g["frf"]), json.loads(g.attrs["json"])
 
+    def identification_records(self) -> tuple[list[TimeHistory], list[TimeHistory]]:
+        """The identification's played records, each experiment's drive and response
+        (the stored excitation and response cut at the summary's ``experiment_samples``).
+
+        Raises:
+            RunFileError: no identification, or one stored without the record lengths.
+        """
+        excitation, response, _, summary = self.identification()
+        lengths = summary.get("experiment_samples")
+        if not lengths or sum(lengths) != excitation.n_samples or response.n_samples != excitation.n_samples:
+            raise RunFileError(f"{self.path}: the identification's records cannot be split into "
+                               f"experiments (experiment_samples {lengths!r}, {excitation.n_samples} samples)")
+        import numpy as np
+
+        edges = np.cumsum([0, *lengths])
+        return ([excitation[int(a):int(b)] for a, b in zip(edges[:-1], edges[1:], strict=True)],
+                [response[int(a):int(b)] for a, b in zip(edges[:-1], edges[1:], strict=True)])
+
     def _identification_group(self, fh: h5py.File) -> h5py.Group:
         if "identification" not in fh:
             raise RunFileError(f"{self.path}: holds no identification")

@@ -262,6 +262,16 @@ def load_identification(session: Session, run: RunFile) -> Replication:
     return rep
 
 
+def calibrate_twin(run: RunFile, rep: Replication) -> None:
+    """Give ``rep`` the twin its options ask for (``first_drive="twin"``), fitted to the run
+    file's identification records (the identification's own replication fitted it to the
+    same records as they were played)."""
+    from shakerlab.twr.twin import calibrate
+
+    drives, responses = run.identification_records()
+    rep.use_twin(calibrate(rep.rig, drives, responses, records=rep.options.twin_records))
+
+
 def resume_from(run: RunFile, rep: Replication) -> None:
     """Continue ``rep`` after the last complete iteration in the run file (its drive and
     response are taken from the file, not played again)."""
@@ -285,6 +295,8 @@ def iteration_recorder(run: RunFile, rep: Replication) -> Callable[[IterationRes
         sens, dof = channel_and_dof_indicators(rep, result.response)
         summary = {k: v for k, v in result.to_dict().items() if k != "indicators"}
         summary.update(floors_and_tolerances(rep, sens, dof))
+        if rep.twin is not None and result.iteration == 1:
+            summary["twin"] = {**rep.twin.to_dict(), "offline_worst": list(rep.twin_worst)}
         run.append_iteration(result.iteration, result.drive, result.response, channels=sens, dofs=dof,
                              summary=summary, drive_space=result.drive_space)
 
@@ -402,6 +414,8 @@ def continue_run(session: Session, run: RunFile, *, resume: bool) -> Outcome:
     rep = load_identification(session, run)
     if resume:
         resume_from(run, rep)
+    if rep.options.first_drive == "twin" and not (resume and run.iteration_indices()):
+        calibrate_twin(run, rep)      # a first drive is made
     return _run(session, run, rep, identify=False)
 
 

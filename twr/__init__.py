@@ -9,7 +9,9 @@ its :mod:`~shakerlab.twr.records` (what it returns), its update maths
 (:mod:`~shakerlab.twr.update`) and its :mod:`~shakerlab.twr.identification`;
 :mod:`~shakerlab.twr.replicate` (the one identify -> iterate -> verify loop and the one
 definition of converged), :mod:`~shakerlab.twr.indicators` (thesis eq. 7.3-7.4 and more),
-:mod:`~shakerlab.twr.bench` (performance and headline benchmark).
+:mod:`~shakerlab.twr.twin` (the rig file's simulator calibrated to the identification's
+records, and the first drive iterated on it), :mod:`~shakerlab.twr.bench` (performance and
+headline benchmark).
 """
 
 from shakerlab.twr.frf import FRF

@@ -87,7 +87,7 @@ from numpy.typing import NDArray
 
 from shakerlab.errors import Fix, ReplicationError, ShakerlabError
 from shakerlab.kinematics import DOF_NAMES, check_extensions
-from shakerlab.twr import identification
+from shakerlab.twr import identification, twin
 from shakerlab.twr.excitation import fade_window
 from shakerlab.twr.frf import FRF
 from shakerlab.twr.indicators import Indicators, band_limit, compute_indicators, stop_reason
@@ -188,6 +188,9 @@ class Replication:
         self._prepare_target()
         self.model: FRF | None = None
         self.noise: NoiseFloor | None = None       # the noise of one play (identification)
+        self.twin: twin.Twin | None = None           # the calibrated twin (first_drive="twin")
+        self.twin_worst: list[float] = []           # the first drive's offline plays' worst error
+        self.twin_correction_worst: list[list[float]] = []   # each twin correction's, likewise
         self._h: ComplexArray | None = None        # fine-grid model (n_lines, n_resp, n_drive)
         self._hinv: ComplexArray | None = None
         self._drive: FloatArray | None = None      # next drive record, iteration space
@@ -516,6 +519,16 @@ class Replication:
                 f"{lo:g}-{hi:g} Hz")
         self.model = frf
         self._set_fine_model(self._model_on(frf, self.line_frequencies))
+        if isinstance(model, Identification) and self.options.first_drive == "twin":
+            self.use_twin(twin.calibrate(self.rig, model.drives, model.responses,
+                                         records=self.options.twin_records))
+
+    def use_twin(self, calibrated: twin.Twin) -> None:
+        """Make the first drive on ``calibrated``, whatever :attr:`ReplicationOptions.first_drive`
+        (``"twin"`` calibrates one from the rig file by itself when the model is an
+        identification); a twin that is not :attr:`~twin.Twin.usable` is kept for the
+        record and the first drive is the inverse's."""
+        self.twin = calibrated
 
     def _model_on(self, frf: FRF | None, f: FloatArray) -> ComplexArray:
         """``frf`` at ``f`` (Hz), interpolated as a residual to the nominal model (None: the nominal model)."""
@@ -568,6 +581,13 @@ class Replication:
         """
         if self._hinv is None:
             raise ReplicationError("no model yet: identify() or use_model() first")
+        if self.twin is not None and self.twin.usable:
+            legs_h, self.twin_worst = twin.twin_first_drive(self, self.twin, plays=self.options.twin_plays)
+            legs = np.column_stack([legs_h.column(n) for n in self.rig.drive_names])
+            data = self.space.drive_from_legs(legs)
+            drive = data[self.span] if self.options.periodic else data
+            self._check_envelope(self._legs_of(drive), "initial drive (from the twin)")
+            return drive
         zero = np.zeros((self.n_record, len(self.space.drive_names)))
         drive = correct_drive(zero, self._desired, self._hinv, self.lines, gain=self._gain,
                               taper=self.taper, rest=self._rest)
@@ -782,6 +802,17 @@ class Replication:
         raise ReplicationError(f"every correction of the drive leaves the rig's envelope ({last}) "
                                "(even at 1/64 of the gain)")
 
+    def _twin_next_drive(self, legs: FloatArray, response: TimeHistory) -> FloatArray:
+        """The next drive solved on the twin (:func:`~shakerlab.twr.twin.twin_correction`)."""
+        assert self.twin is not None
+        best, worst = twin.twin_correction(self, self.twin, self._leg_history(legs), response,
+                                           plays=self.options.twin_corrections)
+        self.twin_correction_worst.append(worst)
+        data = self.space.drive_from_legs(np.column_stack([best.column(n) for n in self.rig.drive_names]))
+        drive = data[self.span] if self.options.periodic else data
+        self._check_envelope(self._legs_of(drive), "corrected drive (from the twin)")
+        return drive
+
     def iterate(self) -> Iterator[IterationResult]:
         """Play, measure and correct until a stop criterion holds; one result per play.
 
@@ -831,7 +862,10 @@ class Replication:
             yield result
             t0 = time.perf_counter()
             try:
-                self._drive = self._next_drive(drive)
+                if self.twin is not None and self.twin.usable and self.options.twin_corrections:
+                    self._drive = self._twin_next_drive(legs, response)
+                else:
+                    self._drive = self._next_drive(drive)
             except ReplicationError as exc:
                 # the best drive stands: no correction of it fits the rig's envelope
                 self._finished = f"envelope: {exc}"

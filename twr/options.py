@@ -37,6 +37,10 @@ REACH_CHECK_LEVEL = 0.8
 MIN_IDENTIFICATION_USAGE = 0.2
 
 
+#: How the first drive is made (:attr:`ReplicationOptions.first_drive`).
+FIRST_DRIVES = ("inverse", "twin")
+
+
 # --------------------------------------------------------------------------- options
 def _check(cond: bool, msg: str) -> None:
     if not cond:
@@ -177,6 +181,17 @@ class ReplicationOptions:
             simulated controllers' ``controller.setpoint_bits`` over the stroke, a CAN
             valve's position scale); 0 leaves the rounding to the controllers.
         identification: :class:`IdentificationOptions`.
+        first_drive: ``"inverse"`` (eq. 7.1: the model's inverse times the target and
+            the gain) or ``"twin"``: after identification the rig file's simulator is
+            calibrated to the identification's records (:mod:`shakerlab.twr.twin`) and
+            the first drive is the best of ``twin_plays`` offline iterations on it; a twin
+            the fit could not bring to the rig falls back to the inverse.
+        twin_plays: offline plays on the twin for the first drive.
+        twin_corrections: offline plays on the twin for every later correction (0: the
+            engine's own correction); each correction is then solved on the twin with the
+            rig's last error added to the target (:func:`~shakerlab.twr.twin.twin_correction`).
+        twin_gain: gain of the offline corrections on the twin (``twin_corrections``).
+        twin_records: identification records the twin's fit uses.
         psd_bands, fatigue, comfort, wohler_exponent: indicator options.
     """
 
@@ -201,6 +216,11 @@ class ReplicationOptions:
     guard_bandwidth: float = 1.0
     setpoint_shaping: int = 2
     identification: IdentificationOptions = field(default_factory=IdentificationOptions)
+    first_drive: str = "inverse"
+    twin_plays: int = 12
+    twin_corrections: int = 0
+    twin_gain: float = 0.15
+    twin_records: int = 2
     psd_bands: tuple[float, ...] | None = None
     fatigue: bool = True
     comfort: bool = True
@@ -236,6 +256,11 @@ class ReplicationOptions:
         _check(0 < self.divergence_gain < 1, "divergence_gain must lie in (0, 1)")
         _check(self.guard_bandwidth >= 0, "guard_bandwidth must be >= 0 Hz")
         _check(self.wohler_exponent > 0, "wohler_exponent must be > 0")
+        _check(self.first_drive in FIRST_DRIVES, f"first_drive {self.first_drive!r} is not one of {FIRST_DRIVES}")
+        _check(self.twin_plays >= 1, f"twin_plays must be >= 1, got {self.twin_plays!r}")
+        _check(self.twin_corrections >= 0, f"twin_corrections must be >= 0, got {self.twin_corrections!r}")
+        _check(0 < self.twin_gain <= 2, f"twin_gain must lie in (0, 2], got {self.twin_gain!r}")
+        _check(self.twin_records >= 1, f"twin_records must be >= 1, got {self.twin_records!r}")
         _check(self.setpoint_shaping in range(MAX_ORDER + 1),
                f"setpoint_shaping {self.setpoint_shaping!r} must be an order 0..{MAX_ORDER}")
 

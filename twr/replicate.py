@@ -199,6 +199,9 @@ def _replicate(rep: Replication, identify: bool, progress: Progress,
         if identified is not None:
             identified(ident)
     t1 = time.perf_counter()
+    if rep.twin is not None:
+        progress.stage(f"twin of the rig (first drive{'' if rep.twin.usable else ': not used'}):\n"
+                       f"{rep.twin.table()}")
     progress.stage("iteration")
     results: list[IterationResult] = []
     first = None

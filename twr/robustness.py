@@ -57,6 +57,7 @@ from numpy.typing import NDArray
 from shakerlab.errors import ShakerlabError
 from shakerlab.kinematics import DOF_NAMES
 from shakerlab.twr.indicators import OFF_TARGET_SHARE
+from shakerlab.twr.twin import MAX_RESIDUAL as MAX_TWIN_RESIDUAL
 from shakerlab.windows import half_cosine_window
 
 if TYPE_CHECKING:
@@ -418,12 +419,23 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
     try:
         with backend:
             opts = dict(options or {})
+            # the engine knows the variant's rig file, but a lab's twin starts from what the
+            # lab knows: the base rig file's payload, friction, valves and oil
+            with_twin = opts.pop("first_drive", "inverse") == "twin"
             rep = Replication(rig, backend, target, **opts)
             reason = rep.reachability()
             if reason is not None:
                 out.update(status="unreachable", reason=reason)
                 return out
             ident = rep.identify()
+            if with_twin:
+                from shakerlab.rig import bundled_rig_path, load
+                from shakerlab.twr.twin import calibrate
+
+                base = load(bundled_rig_path())     # the family's base (plan)
+                fitted = calibrate(base, ident.drives, ident.responses, records=rep.options.twin_records)
+                rep.use_twin(fitted)
+                out["twin"] = fitted.to_dict()
             inds, gains, missed = [], [], []
             for res in rep.iterate():
                 inds.append(res.indicators)
@@ -435,6 +447,9 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
             per_dof = [ind.rms_ratio.tolist() for ind in inds]
             worst = [ind.worst_rms_ratio for ind in inds]
             names = [ind.names[int(np.argmax(ind.rms_ratio))] for ind in inds]
+            if rep.twin is not None:
+                out["twin"]["offline_worst"] = list(rep.twin_worst)
+                out["twin"]["correction_worst"] = [list(w) for w in rep.twin_correction_worst]
             floor = measure_floor(backend, rep, rep.best_drive)
             tol = floor_tolerance(floor, 0.05)
             ratio = [float(np.max(np.asarray(r) / tol)) for r in per_dof]
@@ -515,11 +530,13 @@ def plan(*, quick: bool, out: Path, seed: int = 13) -> _Plan:
 
 
 def bench_robustness(quick: bool = False, *, out: Path | None = None, seed: int = 13, jobs: int = 1,
-                     **kw: Any) -> dict[str, Any]:
-    """``shakerlab bench --only robustness [--seed N] [--jobs N]``: the distribution over the
-    family (module docstring); ``seed`` draws the Latin-hypercube rig variants (:func:`plan`),
-    ``jobs`` runs that many cases at once in worker processes (every case is seeded on its
-    own, so the numbers do not depend on it)."""
+                     first_drive: str = "inverse", twin_corrections: int = 0, **kw: Any) -> dict[str, Any]:
+    """``shakerlab bench --only robustness [--seed N] [--jobs N] [--first-drive twin]``: the
+    distribution over the family (module docstring); ``seed`` draws the Latin-hypercube rig
+    variants (:func:`plan`), ``jobs`` runs that many cases at once in worker processes (every
+    case is seeded on its own, so the numbers do not depend on it); ``first_drive="twin"``
+    makes every case's first drive on a twin calibrated from the base rig file
+    (:func:`run_case`), ``twin_corrections`` > 0 every correction too (and implies it)."""
     from concurrent.futures import ProcessPoolExecutor
 
     if jobs < 1:
@@ -528,6 +545,11 @@ def bench_robustness(quick: bool = False, *, out: Path | None = None, seed: int 
         folder = out or Path(tmp)
         p = plan(quick=quick, out=folder, seed=seed)
         args = [(p.variants[vi], p.targets[ti]) for vi, ti in p.pairs]
+        if twin_corrections:
+            first_drive = "twin"
+            kw["options"] = {**kw.get("options", {}), "twin_corrections": twin_corrections}
+        if first_drive != "inverse":
+            kw["options"] = {**kw.get("options", {}), "first_drive": first_drive}
         if jobs == 1:
             results = (run_case(v, t, **kw) for v, t in args)
             cases = _reported(results, len(args))
@@ -633,6 +655,14 @@ def summarise(cases: list[dict[str, Any]], rejected: Sequence[str] = ()) -> dict
                 "value": f"{dist(off)}; above 1 (worse than no drive from the error there alone) "
                          f"in {int(np.sum(off > 1))} of {off.size}",
                 "goal": "a diagnosis: the error the first drive leaves where the target has almost nothing"}
+        twins = [c["twin"] for c in ok if c.get("twin")]
+        if twins:
+            used = [t for t in twins if t["usable"]]
+            rows["twin: fit residual (mean square, sensors / RMS)"] = {
+                "value": f"{dist(np.array([t['residual'] for t in twins]), '{:.2g}')}; used in {len(used)} of "
+                         f"{len(twins)} (at most {MAX_TWIN_RESIDUAL:g}), fit "
+                         f"{dist(np.array([t['compute_time_s'] for t in twins]), '{:.0f} s')}",
+                "goal": "a diagnosis: how well the rig file's simulator, calibrated, explains the rig"}
         cl = np.array([c["classic_over_ours"] for c in ok if "classic_over_ours" in c])
         if cl.size:
             rows["classic TWR / ours after 6 plays"] = {"value": dist(cl, "{:.1f}"), "goal": "median >= 2",

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -103,3 +105,16 @@ def open_backend_from_args(args: Any, rig: Any) -> Any:
     from shakerlab.drivers import open_backend
 
     return open_backend(args.backend, rig, **backend_config(args))
+
+
+def count_type(option: str, what: str) -> Callable[[str], int]:
+    """argparse ``type``: a whole number >= 1, its errors in the option's words."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} takes a whole number of {what}, not {text!r}") from None
+        if n < 1:
+            raise argparse.ArgumentTypeError(f"{option} must be at least 1, got {n}")
+        return n
+    return parse

@@ -15,6 +15,8 @@ import os
 import platform
 from typing import Any
 
+from shakerlab.cli._common import count_type
+
 #: area -> "module:function(quick: bool) -> mapping"
 BENCHMARKS: dict[str, str] = {
     "kinematics": "shakerlab.benchmark:bench_kinematics",
@@ -40,17 +42,17 @@ def register(sub: Any) -> None:
     p.add_argument("--jobs", type=_jobs, metavar="N",
                    help="robustness cases run at once in worker processes (default 1; the numbers do not "
                         "depend on it)")
+    p.add_argument("--first-drive", choices=("inverse", "twin"), dest="first_drive",
+                   help="robustness: the engine's first drive, the model's inverse (default) or iterated "
+                        "offline on a twin calibrated from the base rig file (shakerlab.twr.twin)")
+    p.add_argument("--twin-corrections", type=count_type("--twin-corrections", "offline plays"), metavar="N",
+                   dest="twin_corrections",
+                   help="robustness: solve every correction on the twin too, with N offline plays (implies "
+                        "--first-drive twin)")
     p.set_defaults(func=bench_command)
 
 
-def _jobs(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--jobs takes a whole number of processes, not {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"--jobs must be at least 1, got {n}")
-    return n
+_jobs = count_type("--jobs", "processes")
 
 
 def machine() -> dict[str, Any]:
@@ -101,7 +103,7 @@ def bench_command(args: argparse.Namespace) -> int:
             func = getattr(importlib.import_module(module_name), func_name)
             kw: dict[str, Any] = {"quick": args.quick}
             params = inspect.signature(func).parameters
-            for key in ("seed", "jobs"):
+            for key in ("seed", "jobs", "first_drive", "twin_corrections"):
                 if getattr(args, key) is not None and key in params:
                     kw[key] = getattr(args, key)
             sections[area] = _normalise(func(**kw))

@@ -27,7 +27,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from shakerlab.cli._common import add_backend_arguments, add_rig_argument
+from shakerlab.cli._common import add_backend_arguments, add_rig_argument, count_type
 from shakerlab.cli.console import RichProgress, make_console, print_indicator_tables
 
 
@@ -74,6 +74,11 @@ def _add_iteration_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--band", nargs=2, type=float, metavar=("LOW", "HIGH"), default=None,
                    help="replication band, Hz (default 0.3 40)")
     p.add_argument("--resample", action="store_true", help="resample a target whose rate is not the rig's")
+    p.add_argument("--first-drive", choices=("inverse", "twin"), default=None, dest="first_drive",
+                   help="the first drive: the model's inverse (default), or iterated offline on the rig file's "
+                        "simulator calibrated to the identification's records (about 2 min of computing)")
+    p.add_argument("--twin-corrections", type=count_type("--twin-corrections", "offline plays"), default=None, metavar="N", dest="twin_corrections",
+                   help="with --first-drive twin: solve every correction on the twin too, N offline plays each")
 
 
 # --------------------------------------------------------------------------- commands
@@ -94,6 +99,10 @@ def _options(args: argparse.Namespace) -> Any:
         extra["space"] = args.space
     if args.band:
         extra["band"] = tuple(args.band)
+    if getattr(args, "first_drive", None):
+        extra["first_drive"] = args.first_drive
+    if getattr(args, "twin_corrections", None):
+        extra["twin_corrections"] = args.twin_corrections
     return make_options(tolerance=args.tolerance, max_iterations=args.max_iterations, phase_seed=args.seed,
                         **extra)
 
