@@ -37,7 +37,9 @@ def identify(rep: Replication) -> Identification:
     if reason is not None:
         raise ReplicationError(reason)
     if rep.space.kind != "sensor":
-        in_legs = type(rep)(rep.rig, rep.backend, rep.target, options=replace(rep.options, space="sensor", first_drive="inverse"))
+        # the twin (first_drive="twin") is fitted once, by rep.use_model below
+        in_legs = type(rep)(rep.rig, rep.backend, rep.target,
+                            options=replace(rep.options, space="sensor", first_drive="inverse"))
         ident = in_legs.identify()
         rep.adopt_backend(in_legs)
         rep.use_model(ident)

@@ -583,11 +583,7 @@ class Replication:
             raise ReplicationError("no model yet: identify() or use_model() first")
         if self.twin is not None and self.twin.usable:
             legs_h, self.twin_worst = twin.twin_first_drive(self, self.twin, plays=self.options.twin_plays)
-            legs = np.column_stack([legs_h.column(n) for n in self.rig.drive_names])
-            data = self.space.drive_from_legs(legs)
-            drive = data[self.span] if self.options.periodic else data
-            self._check_envelope(self._legs_of(drive), "initial drive (from the twin)")
-            return drive
+            return self._checked_twin_drive(legs_h, "initial drive (from the twin)")
         zero = np.zeros((self.n_record, len(self.space.drive_names)))
         drive = correct_drive(zero, self._desired, self._hinv, self.lines, gain=self._gain,
                               taper=self.taper, rest=self._rest)
@@ -808,9 +804,14 @@ class Replication:
         best, worst = twin.twin_correction(self, self.twin, self._leg_history(legs), response,
                                            plays=self.options.twin_corrections)
         self.twin_correction_worst.append(worst)
-        data = self.space.drive_from_legs(np.column_stack([best.column(n) for n in self.rig.drive_names]))
+        return self._checked_twin_drive(best, "corrected drive (from the twin)")
+
+    def _checked_twin_drive(self, legs: TimeHistory, what: str) -> FloatArray:
+        """A leg drive the twin's replication played, in this replication's coordinates and
+        record, checked against the rig's envelope."""
+        data = self.space.drive_from_legs(np.column_stack([legs.column(n) for n in self.rig.drive_names]))
         drive = data[self.span] if self.options.periodic else data
-        self._check_envelope(self._legs_of(drive), "corrected drive (from the twin)")
+        self._check_envelope(self._legs_of(drive), what)
         return drive
 
     def iterate(self) -> Iterator[IterationResult]:
