@@ -349,7 +349,6 @@ def twin_first_drive(rep: Replication, twin: Twin, *, plays: int) -> tuple[TimeH
     ``rep``'s model; returns the best drive (leg channels) and each offline play's worst
     true RMS error ratio."""
     from shakerlab.simulator import SimulatorBackend
-    from shakerlab.twr.iteration import Replication
 
     stop = replace(rep.options.stop, max_iterations=plays, patience=plays, max_divergences=plays,
                    tolerance=1e-3)
@@ -357,7 +356,7 @@ def twin_first_drive(rep: Replication, twin: Twin, *, plays: int) -> tuple[TimeH
     backend = SimulatorBackend(twin.rig, seed=0, noise="repeat")
     worst: list[float] = []
     with backend:
-        inner = Replication(twin.rig, backend, rep.target, options=opts)
+        inner = type(rep)(twin.rig, backend, rep.target, options=opts)   # a Replication
         inner.use_model(rep.model if rep.model is not None else rep.fine_model)
         for res in inner.iterate():
             worst.append(float(res.indicators.rms_ratio.max()))
@@ -394,7 +393,6 @@ def twin_correction(rep: Replication, twin: Twin, drive: TimeHistory, response: 
     """
     from shakerlab.simulator import SimulatorBackend
     from shakerlab.twr.indicators import band_limit
-    from shakerlab.twr.iteration import Replication
 
     stop = replace(rep.options.stop, max_iterations=plays + 1, patience=plays + 1,
                    max_divergences=plays + 1, tolerance=1e-3)
@@ -408,7 +406,7 @@ def twin_correction(rep: Replication, twin: Twin, drive: TimeHistory, response: 
         shift = band_limit(rep.response_in_target_channels(own).data
                            - rep.response_in_target_channels(response).data, rep.fs, rep.options.band)
         moved = rep._history_of(rep._target_data + shift, rep._target_names, rep._target_units)
-        inner = Replication(twin.rig, backend, moved, options=opts)
+        inner = type(rep)(twin.rig, backend, moved, options=opts)
         inner.use_model(rep.fine_model)
         inner.resume(drive, iteration=1, response=own)
         worst.append(float(inner._history[-1].rms_ratio.max()))
