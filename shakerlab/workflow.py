@@ -296,7 +296,7 @@ def iteration_recorder(run: RunFile, rep: Replication) -> Callable[[IterationRes
         summary = {k: v for k, v in result.to_dict().items() if k != "indicators"}
         summary.update(floors_and_tolerances(rep, sens, dof))
         if rep.twin is not None and result.iteration == 1:
-            summary["twin"] = {**rep.twin.to_dict(), "offline_worst": list(rep.twin_worst)}
+            summary["twin"] = rep.twin_record()
         run.append_iteration(result.iteration, result.drive, result.response, channels=sens, dofs=dof,
                              summary=summary, drive_space=result.drive_space)
 

@@ -530,6 +530,12 @@ class Replication:
         record and the first drive is the inverse's."""
         self.twin = calibrated
 
+    def twin_record(self) -> dict[str, Any] | None:
+        """The twin's fit and its first drive's offline plays (run file, bench); None without one."""
+        if self.twin is None:
+            return None
+        return {**self.twin.to_dict(), "offline_worst": list(self.twin_worst)}
+
     def _model_on(self, frf: FRF | None, f: FloatArray) -> ComplexArray:
         """``frf`` at ``f`` (Hz), interpolated as a residual to the nominal model (None: the nominal model)."""
         prior = self._prior_on(f)

@@ -433,9 +433,7 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
                 from shakerlab.twr.twin import calibrate
 
                 base = load(bundled_rig_path())     # the family's base (plan)
-                fitted = calibrate(base, ident.drives, ident.responses, records=rep.options.twin_records)
-                rep.use_twin(fitted)
-                out["twin"] = fitted.to_dict()
+                rep.use_twin(calibrate(base, ident.drives, ident.responses, records=rep.options.twin_records))
             inds, gains, missed = [], [], []
             for res in rep.iterate():
                 inds.append(res.indicators)
@@ -447,9 +445,8 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
             per_dof = [ind.rms_ratio.tolist() for ind in inds]
             worst = [ind.worst_rms_ratio for ind in inds]
             names = [ind.names[int(np.argmax(ind.rms_ratio))] for ind in inds]
-            if rep.twin is not None:
-                out["twin"]["offline_worst"] = list(rep.twin_worst)
-                out["twin"]["correction_worst"] = [list(w) for w in rep.twin_correction_worst]
+            if (twin_record := rep.twin_record()) is not None:
+                out["twin"] = {**twin_record, "correction_worst": [list(w) for w in rep.twin_correction_worst]}
             floor = measure_floor(backend, rep, rep.best_drive)
             tol = floor_tolerance(floor, 0.05)
             ratio = [float(np.max(np.asarray(r) / tol)) for r in per_dof]

@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     from shakerlab.rig import Rig
     from shakerlab.signals import TimeHistory
     from shakerlab.twr.iteration import Replication
+    from shakerlab.twr.options import Gain
 
 FloatArray = NDArray[np.float64]
 
@@ -348,22 +349,7 @@ def twin_first_drive(rep: Replication, twin: Twin, *, plays: int) -> tuple[TimeH
     """Iterate ``rep``'s target ``plays`` times offline on ``twin`` (noise-free), from
     ``rep``'s model; returns the best drive (leg channels) and each offline play's worst
     true RMS error ratio."""
-    from shakerlab.simulator import SimulatorBackend
-
-    stop = replace(rep.options.stop, max_iterations=plays, patience=plays, max_divergences=plays,
-                   tolerance=1e-3)
-    opts = replace(rep.options, stop=stop, first_drive="inverse", fatigue=False, comfort=False)
-    backend = SimulatorBackend(twin.rig, seed=0, noise="repeat")
-    worst: list[float] = []
-    with backend:
-        inner = type(rep)(twin.rig, backend, rep.target, options=opts)   # a Replication
-        inner.use_model(rep.model if rep.model is not None else rep.fine_model)
-        for res in inner.iterate():
-            worst.append(float(res.indicators.rms_ratio.max()))
-            if res.iteration >= plays:
-                break
-        drive = inner.best_drive
-    return drive, worst
+    return _offline(rep, twin, plays=plays, gain=rep.options.gain)
 
 
 def twin_correction(rep: Replication, twin: Twin, drive: TimeHistory, response: TimeHistory, *,
@@ -391,28 +377,42 @@ def twin_correction(rep: Replication, twin: Twin, drive: TimeHistory, response: 
         response: the rig's response to it (its sensors).
         plays: offline corrections on the twin.
     """
+    return _offline(rep, twin, plays=plays + 1, gain=rep.options.twin_gain, start=(drive, response))
+
+
+def _offline(rep: Replication, twin: Twin, *, plays: int, gain: Gain,
+             start: tuple[TimeHistory, TimeHistory] | None = None) -> tuple[TimeHistory, list[float]]:
+    """``plays`` engine plays of ``rep``'s target on the noise-free ``twin``, at ``gain``:
+    from ``rep``'s model and its inverse's drive, or, with ``start`` (a drive and the rig's
+    response to it), from that drive with the rig's difference from the twin added to the
+    target (its twin play is the first). Returns the best drive and every play's worst true
+    RMS error ratio."""
     from shakerlab.simulator import SimulatorBackend
     from shakerlab.twr.indicators import band_limit
 
-    stop = replace(rep.options.stop, max_iterations=plays + 1, patience=plays + 1,
-                   max_divergences=plays + 1, tolerance=1e-3)
+    stop = replace(rep.options.stop, max_iterations=plays, patience=plays, max_divergences=plays,
+                   tolerance=1e-3)
     opts = replace(rep.options, stop=stop, first_drive="inverse", twin_corrections=0, fatigue=False,
-                   comfort=False, gain=rep.options.twin_gain)
+                   comfort=False, gain=gain)
     backend = SimulatorBackend(twin.rig, seed=0, noise="repeat")
     worst: list[float] = []
     with backend:
-        backend.arm()
-        own = backend.play(drive)
-        shift = band_limit(rep.response_in_target_channels(own).data
-                           - rep.response_in_target_channels(response).data, rep.fs, rep.options.band)
-        moved = rep._history_of(rep._target_data + shift, rep._target_names, rep._target_units)
-        inner = type(rep)(twin.rig, backend, moved, options=opts)
-        inner.use_model(rep.fine_model)
-        inner.resume(drive, iteration=1, response=own)
-        worst.append(float(inner._history[-1].rms_ratio.max()))
+        if start is None:
+            inner = type(rep)(twin.rig, backend, rep.target, options=opts)   # a Replication
+            inner.use_model(rep.model if rep.model is not None else rep.fine_model)
+        else:
+            drive, response = start
+            backend.arm()
+            own = backend.play(drive)
+            shift = band_limit(rep.response_in_target_channels(own).data
+                               - rep.response_in_target_channels(response).data, rep.fs, rep.options.band)
+            moved = rep._history_of(rep._target_data + shift, rep._target_names, rep._target_units)
+            inner = type(rep)(twin.rig, backend, moved, options=opts)
+            inner.use_model(rep.fine_model)
+            inner.resume(drive, iteration=1, response=own)
+            worst.append(float(inner._history[-1].rms_ratio.max()))
         for res in inner.iterate():
             worst.append(float(res.indicators.rms_ratio.max()))
-            if res.iteration >= plays + 1:
+            if res.iteration >= plays:
                 break
-        best = inner.best_drive
-    return best, worst
+        return inner.best_drive, worst
