@@ -297,6 +297,8 @@ def iteration_recorder(run: RunFile, rep: Replication) -> Callable[[IterationRes
         summary.update(floors_and_tolerances(rep, sens, dof))
         if rep.twin is not None and result.iteration == 1:
             summary["twin"] = rep.twin_record()
+        if (solved := rep.twin_correction_record(result.iteration)) is not None:
+            summary["twin_correction"] = solved
         run.append_iteration(result.iteration, result.drive, result.response, channels=sens, dofs=dof,
                              summary=summary, drive_space=result.drive_space)
 
@@ -354,7 +356,8 @@ def history_rows(run: RunFile) -> list[dict[str, Any]]:
                      "worst_over_tolerance": float(np.max(ind.rms_ratio / np.asarray(tol)))
                      if tol is not None else None,
                      "model_error": missed[1] if missed else None,
-                     "model_error_name": missed[0] if missed else None})
+                     "model_error_name": missed[0] if missed else None,
+                     "twin_predicted": summary.get("twin_correction", {}).get("predicted_worst_over_tolerance")})
     return rows
 
 
@@ -412,10 +415,11 @@ def continue_run(session: Session, run: RunFile, *, resume: bool) -> Outcome:
     if not run.has_identification():
         raise RunFileError(f"{run.path}: holds no identification (run `shakerlab identify` first)")
     rep = load_identification(session, run)
+    resumed = resume and bool(run.iteration_indices())
+    if rep.options.first_drive == "twin" and (not resumed or rep.options.twin_corrections):
+        calibrate_twin(run, rep)      # a first drive, or the corrections, are made on it
     if resume:
         resume_from(run, rep)
-    if rep.options.first_drive == "twin" and not (resume and run.iteration_indices()):
-        calibrate_twin(run, rep)      # a first drive is made
     return _run(session, run, rep, identify=False)
 
 

@@ -171,6 +171,10 @@ def test_stop_reasons() -> None:
     assert stop_reason([_ind(0.5), _ind(0.3)], crit) is None
     # no improvement over `patience` iterations
     assert stop_reason([_ind(0.3), _ind(0.31), _ind(0.299)], crit) == "stalled"
+    # the stall rule watches what it is given (the twin's corrections: the worst DOF over
+    # its tolerance, which can fall while the overall ratio stands)
+    assert stop_reason([_ind(0.3), _ind(0.31), _ind(0.299)], crit, progress=[3.0, 2.5, 2.0]) is None
+    assert stop_reason([_ind(0.3), _ind(0.2), _ind(0.1)], crit, progress=[3.0, 3.0, 2.99]) == "stalled"
     assert stop_reason([_ind(0.5)] * 6, crit) == "max_iterations"
     assert stop_reason([_ind(0.5), _ind(0.9)], crit, consecutive_divergences=2) == "diverged"
     with pytest.raises(SignalError):

@@ -84,6 +84,7 @@ def test_calibrate_needs_records(rig):
     ("twin_records", 0, "twin_records must be >= 1"),
     ("twin_corrections", -1, "twin_corrections must be >= 0"),
     ("twin_gain", 0.0, "twin_gain must lie in"),
+    ("twin_search", -1, "twin_search must be >= 0"),
 ])
 def test_twin_options_are_validated(key, value, message):
     with pytest.raises(ReplicationError, match=message):
@@ -106,26 +107,61 @@ def test_twin_first_drive_on_a_heavier_rig(rig):
         rep = Replication(real, backend, target)
         ident = rep.identify()
         plain = next(iter(rep.iterate())).indicators.worst_rms_ratio
-        with_twin = Replication(real, backend, target, twin_plays=8, twin_corrections=4)
-        with_twin.use_model(ident)
-        with_twin.use_twin(twin.calibrate(rig, ident.drives, ident.responses, records=1, max_evaluations=200))
-        assert with_twin.twin is not None and with_twin.twin.usable
-        assert with_twin.twin.values["seal_friction"] == pytest.approx(350.0, rel=0.15)
-        assert with_twin.twin.values["payload_mass"] == pytest.approx(700.0, rel=0.1)
-        worst = []
-        for res in with_twin.iterate():
-            worst.append(res.indicators.worst_rms_ratio)
-            if res.iteration == 3:
-                break
-        assert len(with_twin.twin_worst) == 8
-        # each correction made on the twin: its first offline play is the drive the rig
-        # played, then four corrections of it
-        assert [len(w) for w in with_twin.twin_correction_worst] == [5] * (len(worst) - 1)
+        fitted = twin.calibrate(rig, ident.drives, ident.responses, records=1, max_evaluations=200)
+        assert fitted.usable
+        assert fitted.values["seal_friction"] == pytest.approx(350.0, rel=0.15)
+        assert fitted.values["payload_mass"] == pytest.approx(700.0, rel=0.1)
+        runs = {}
+        for search in (0, 8):
+            with_twin = Replication(real, backend, target, twin_plays=8, twin_corrections=4, twin_search=search)
+            with_twin.use_model(ident)
+            with_twin.use_twin(fitted)
+            worst, over = [], []
+            for res in with_twin.iterate():
+                worst.append(res.indicators.worst_rms_ratio)
+                over.append(float(np.max(res.indicators.rms_ratio / with_twin.tolerances)))
+                if res.iteration == 4:
+                    break
+            runs[search] = (worst, over, with_twin)
+    worst, over, engine = runs[0]
+    assert len(engine.twin_worst) == 8
+    # each correction made on the twin: its first offline play is the drive the rig played,
+    # then four corrections of it
+    assert [len(w) for w in engine.twin_correction_worst] == [5] * (len(worst) - 1)
     assert plain > 1.0            # the inverse's first drive: worse than no drive
     assert worst[0] < 1.0 and worst[0] < 0.5 * plain
-    # no play more than 10 % worse than the best before it (a correction is kept only where
-    # the twin says it helps)
-    assert all(w <= 1.1 * min(worst[:k]) for k, w in enumerate(worst) if k), worst
+    for plays, _, _ in runs.values():
+        # no play more than 10 % worse than the best before it (a correction is kept only
+        # where the twin says it helps)
+        assert all(w <= 1.1 * min(plays[:k]) for k, w in enumerate(plays) if k), plays
+    # the band search (each band of the error at its own gain) leaves the worst DOF over
+    # its tolerance well below the engine's corrections on the same twin (measured: 1.15
+    # and 1.70 after 4 plays)
+    searched_over, searched = runs[8][1], runs[8][2]
+    assert searched_over[-1] < 0.8 * over[-1], (searched_over, over)
+    # what the twin predicted for each drive it gave is below the rig's play it was solved
+    # from (here always the last: no play got worse)
+    assert len(searched.twin_predicted) == len(searched_over) - 1 == len(searched.twin_trust)
+    assert all(p < b for p, b in zip(searched.twin_predicted, searched_over, strict=False))
+    assert searched.twin_trust[0] == twin.TRUST
+    # the run file's iteration summary says how each drive was solved on the twin
+    assert searched.twin_correction_record(1) is None
+    record = searched.twin_correction_record(2)
+    assert record is not None and record["predicted_worst_over_tolerance"] == searched.twin_predicted[0]
+    assert record["trust"] == twin.TRUST and record["offline_worst"] == searched.twin_correction_worst[0]
+
+
+def test_trust_follows_what_the_rig_realised():
+    """The trust region's update: the rig realising less than a quarter of the twin's
+    promise halves the trust, more than three quarters grows it 1.5x (capped), and a
+    correction that promised nothing leaves it."""
+    assert twin.next_trust(0.6, base=2.0, predicted=1.0, realised=1.9) == pytest.approx(0.3)   # 10 %
+    assert twin.next_trust(0.6, base=2.0, predicted=1.0, realised=2.4) == pytest.approx(0.3)   # worse
+    assert twin.next_trust(0.6, base=2.0, predicted=1.0, realised=1.5) == pytest.approx(0.6)   # 50 %
+    assert twin.next_trust(0.6, base=2.0, predicted=1.0, realised=1.1) == pytest.approx(0.9)   # 90 %
+    assert twin.next_trust(0.8, base=2.0, predicted=1.0, realised=0.5) == pytest.approx(twin.TRUST_MAX)
+    assert twin.next_trust(0.6, base=2.0, predicted=2.0, realised=1.0) == 0.6
+    assert twin.next_trust(0.6, base=2.0, predicted=float("nan"), realised=1.0) == 0.6
 
 
 def test_run_file_gives_back_the_identification_records(replicated_run):
@@ -150,3 +186,14 @@ def test_cli_names_a_bad_first_drive(capsys):
     with pytest.raises(SystemExit):
         main(["replicate", "--backend", "model", "--first-drive", "oracle"])
     assert "--first-drive: invalid choice: 'oracle'" in capsys.readouterr().err
+
+
+def test_cli_names_a_bad_twin_search(capsys):
+    from shakerlab.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["replicate", "--backend", "model", "--twin-search", "-1"])
+    assert "--twin-search must be at least 0, got -1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["bench", "--only", "robustness", "--twin-search", "some"])
+    assert "--twin-search takes a whole number of offline plays, not 'some'" in capsys.readouterr().err

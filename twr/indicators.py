@@ -252,8 +252,6 @@ class Indicators:
             def opt(key: str) -> FloatArray | None:
                 return arr(key) if key in data else None
 
-            psd = data["psd_error_db"]
-
             def bands(key: str) -> FloatArray:
                 return np.array([[float(v) for v in data[key][n]] for n in names], dtype=np.float64
                                 ).reshape(len(names), -1).T
@@ -516,13 +514,14 @@ class StopCriteria:
 
 def stop_reason(
     history: Sequence[Indicators], criteria: StopCriteria, consecutive_divergences: int = 0,
-    tolerances: ArrayLike | None = None,
+    tolerances: ArrayLike | None = None, progress: Sequence[float] | None = None,
 ) -> str | None:
     """Why to stop after the iterations in ``history`` (oldest first), or None to go on.
 
     ``tolerances`` (per channel, :meth:`StopCriteria.tolerances`) replaces the single
-    ``criteria.tolerance`` when given. Returns ``"converged"``, ``"max_iterations"``,
-    ``"diverged"`` or ``"stalled"``.
+    ``criteria.tolerance`` when given. ``progress`` (one number per iteration, lower is
+    better) is what the stall rule watches; by default each iteration's overall RMS ratio.
+    Returns ``"converged"``, ``"max_iterations"``, ``"diverged"`` or ``"stalled"``.
     """
     if not history:
         return None
@@ -535,9 +534,10 @@ def stop_reason(
     if len(history) >= criteria.max_iterations:
         return "max_iterations"
     k = criteria.patience
-    if len(history) > k:
-        before = min(h.overall_rms_ratio for h in history[:-k])
-        recent = min(h.overall_rms_ratio for h in history[-k:])
+    measure = [h.overall_rms_ratio for h in history] if progress is None else list(progress)
+    if len(measure) > k:
+        before = min(measure[:-k])
+        recent = min(measure[-k:])
         if recent > before * (1.0 - criteria.min_improvement):
             return "stalled"
     return None

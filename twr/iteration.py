@@ -76,6 +76,7 @@ and the whole identify -> iterate -> verify in :mod:`.replicate`.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import replace
@@ -191,6 +192,11 @@ class Replication:
         self.twin: twin.Twin | None = None           # the calibrated twin (first_drive="twin")
         self.twin_worst: list[float] = []           # the first drive's offline plays' worst error
         self.twin_correction_worst: list[list[float]] = []   # each twin correction's, likewise
+        self.twin_trust: list[float] = []           # the trust each twin correction was given
+        self.twin_predicted: list[float] = []       # its drive's worst DOF / tolerance on the twin
+        self._twin_offset = 0                       # iterations before the first twin correction's base
+        self._twin_base: tuple[TimeHistory, TimeHistory, float] | None = None   # legs, response, score
+        self._twin_prediction = math.nan          # the twin's score for the drive it gave last
         self._h: ComplexArray | None = None        # fine-grid model (n_lines, n_resp, n_drive)
         self._hinv: ComplexArray | None = None
         self._drive: FloatArray | None = None      # next drive record, iteration space
@@ -536,6 +542,18 @@ class Replication:
             return None
         return {**self.twin.to_dict(), "offline_worst": list(self.twin_worst)}
 
+    def twin_correction_record(self, iteration: int) -> dict[str, Any] | None:
+        """How the drive of ``iteration`` (1-based) was solved on the twin: the twin's worst
+        DOF over its tolerance for it (what it predicted the rig would show), the trust it
+        was given and its offline plays' worst error; None when it was not (the first
+        drive, or corrections without the twin)."""
+        k = iteration - 2 - self._twin_offset
+        if not 0 <= k < len(self.twin_predicted):
+            return None
+        predicted = self.twin_predicted[k]
+        return {"predicted_worst_over_tolerance": None if math.isnan(predicted) else predicted,
+                "trust": self.twin_trust[k], "offline_worst": list(self.twin_correction_worst[k])}
+
     def _model_on(self, frf: FRF | None, f: FloatArray) -> ComplexArray:
         """``frf`` at ``f`` (Hz), interpolated as a residual to the nominal model (None: the nominal model)."""
         prior = self._prior_on(f)
@@ -632,11 +650,17 @@ class Replication:
         self._pairs = []
         self._line_scale = np.ones(self.lines.size)
         self._finished = None
+        self._twin_base = None
+        self._twin_prediction = math.nan
+        self._twin_offset = iteration - 1 - len(self.twin_predicted)
         self._drive = data
         if response is not None:
             self._iteration = iteration
             self._absorb(data, response)
-            self._drive = self._next_drive(data)
+            if self._twin_corrects:
+                self._drive = self._twin_next_drive(self._legs_of(data), response)
+            else:
+                self._drive = self._next_drive(data)
 
     def _pad(self, span: FloatArray) -> FloatArray:
         """A span record completed over the record (desired response for a correction).
@@ -804,11 +828,35 @@ class Replication:
         raise ReplicationError(f"every correction of the drive leaves the rig's envelope ({last}) "
                                "(even at 1/64 of the gain)")
 
+    @property
+    def _twin_corrects(self) -> bool:
+        """Whether the corrections are solved on the twin (a usable one, ``twin_corrections``)."""
+        return self.twin is not None and self.twin.usable and self.options.twin_corrections > 0
+
     def _twin_next_drive(self, legs: FloatArray, response: TimeHistory) -> FloatArray:
-        """The next drive solved on the twin (:func:`~shakerlab.twr.twin.twin_correction`)."""
+        """The next drive solved on the twin (:func:`~shakerlab.twr.twin.twin_correction`).
+
+        It is solved from the play with the lowest worst DOF over its tolerance so far (a
+        play the twin's last correction made worse is not corrected from), and its band
+        search may promise to remove at most the twin's trust times that score: the trust
+        starts at :data:`~shakerlab.twr.twin.TRUST`, is halved after a play that realised
+        less than a quarter of what the twin promised and grows after one that realised
+        more than three quarters (a trust region with the twin as its model: where the
+        twin's predictions of a change miss, its corrections are kept small)."""
         assert self.twin is not None
-        best, worst = twin.twin_correction(self, self.twin, self._leg_history(legs), response,
-                                           plays=self.options.twin_corrections)
+        score = float(np.max(self._history[-1].rms_ratio / self.tolerances))
+        trust = self.twin_trust[-1] if self.twin_trust else twin.TRUST
+        if self._twin_base is not None:
+            trust = twin.next_trust(trust, base=self._twin_base[2], predicted=self._twin_prediction,
+                                    realised=score)
+        if self._twin_base is None or score < self._twin_base[2]:
+            self._twin_base = (self._leg_history(legs), response, score)
+        base_legs, base_response, base_score = self._twin_base
+        best, worst, self._twin_prediction = twin.twin_correction(
+            self, self.twin, base_legs, base_response, plays=self.options.twin_corrections,
+            search=self.options.twin_search, floor=base_score * (1.0 - trust))
+        self.twin_trust.append(trust)
+        self.twin_predicted.append(self._twin_prediction)
         self.twin_correction_worst.append(worst)
         return self._checked_twin_drive(best, "corrected drive (from the twin)")
 
@@ -852,7 +900,12 @@ class Replication:
             t2 = time.perf_counter()
             ind, best = self._absorb(drive, response)
             ind_time = time.perf_counter() - t2 - self._update_time
-            status = stop_reason(self._history, self.options.stop, self._divergences, self.tolerances)
+            # solved on the twin, a correction aims at the worst DOF over its tolerance, and
+            # the stall rule watches that (the overall ratio can stand while it falls)
+            progress = ([float(np.max(h.rms_ratio / self.tolerances)) for h in self._history]
+                        if self._twin_corrects else None)
+            status = stop_reason(self._history, self.options.stop, self._divergences, self.tolerances,
+                                 progress=progress)
             if status is None and self.options.stop.max_iterations <= self._iteration:
                 status = "max_iterations"
             result = IterationResult(
@@ -869,7 +922,7 @@ class Replication:
             yield result
             t0 = time.perf_counter()
             try:
-                if self.twin is not None and self.twin.usable and self.options.twin_corrections:
+                if self._twin_corrects:
                     self._drive = self._twin_next_drive(legs, response)
                 else:
                     self._drive = self._next_drive(drive)

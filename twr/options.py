@@ -191,6 +191,10 @@ class ReplicationOptions:
             engine's own correction); each correction is then solved on the twin with the
             rig's last error added to the target (:func:`~shakerlab.twr.twin.twin_correction`).
         twin_gain: gain of the offline corrections on the twin (``twin_corrections``).
+        twin_search: offline plays of each twin correction's band search, after its
+            ``twin_corrections`` (0: none): one band of the error corrected at a time, at
+            that band's own gain, within the twin's trust
+            (:func:`~shakerlab.twr.twin.twin_correction`).
         twin_records: identification records the twin's fit uses.
         psd_bands, fatigue, comfort, wohler_exponent: indicator options.
     """
@@ -220,6 +224,7 @@ class ReplicationOptions:
     twin_plays: int = 12
     twin_corrections: int = 0
     twin_gain: float = 0.15
+    twin_search: int = 20
     twin_records: int = 2
     psd_bands: tuple[float, ...] | None = None
     fatigue: bool = True
@@ -260,6 +265,7 @@ class ReplicationOptions:
         _check(self.twin_plays >= 1, f"twin_plays must be >= 1, got {self.twin_plays!r}")
         _check(self.twin_corrections >= 0, f"twin_corrections must be >= 0, got {self.twin_corrections!r}")
         _check(0 < self.twin_gain <= 2, f"twin_gain must lie in (0, 2], got {self.twin_gain!r}")
+        _check(self.twin_search >= 0, f"twin_search must be >= 0, got {self.twin_search!r}")
         _check(self.twin_records >= 1, f"twin_records must be >= 1, got {self.twin_records!r}")
         _check(self.setpoint_shaping in range(MAX_ORDER + 1),
                f"setpoint_shaping {self.setpoint_shaping!r} must be an order 0..{MAX_ORDER}")

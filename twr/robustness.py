@@ -446,7 +446,9 @@ def run_case(variant: RigVariant, case: TargetCase, *, plays: int = 6, baseline:
             worst = [ind.worst_rms_ratio for ind in inds]
             names = [ind.names[int(np.argmax(ind.rms_ratio))] for ind in inds]
             if (twin_record := rep.twin_record()) is not None:
-                out["twin"] = {**twin_record, "correction_worst": [list(w) for w in rep.twin_correction_worst]}
+                out["twin"] = {**twin_record, "correction_worst": [list(w) for w in rep.twin_correction_worst],
+                               "predicted": [None if math.isnan(p) else p for p in rep.twin_predicted],
+                               "trust": list(rep.twin_trust)}
             floor = measure_floor(backend, rep, rep.best_drive)
             tol = floor_tolerance(floor, 0.05)
             ratio = [float(np.max(np.asarray(r) / tol)) for r in per_dof]
@@ -527,13 +529,15 @@ def plan(*, quick: bool, out: Path, seed: int = 13) -> _Plan:
 
 
 def bench_robustness(quick: bool = False, *, out: Path | None = None, seed: int = 13, jobs: int = 1,
-                     first_drive: str = "inverse", twin_corrections: int = 0, **kw: Any) -> dict[str, Any]:
+                     first_drive: str = "inverse", twin_corrections: int = 0, twin_search: int | None = None,
+                     **kw: Any) -> dict[str, Any]:
     """``shakerlab bench --only robustness [--seed N] [--jobs N] [--first-drive twin]``: the
     distribution over the family (module docstring); ``seed`` draws the Latin-hypercube rig
     variants (:func:`plan`), ``jobs`` runs that many cases at once in worker processes (every
     case is seeded on its own, so the numbers do not depend on it); ``first_drive="twin"``
     makes every case's first drive on a twin calibrated from the base rig file
-    (:func:`run_case`), ``twin_corrections`` > 0 every correction too (and implies it)."""
+    (:func:`run_case`), ``twin_corrections`` > 0 every correction too (and implies it), with
+    ``twin_search`` band-search plays each (None: the option's default)."""
     from concurrent.futures import ProcessPoolExecutor
 
     if jobs < 1:
@@ -545,6 +549,8 @@ def bench_robustness(quick: bool = False, *, out: Path | None = None, seed: int 
         if twin_corrections:
             first_drive = "twin"
             kw["options"] = {**kw.get("options", {}), "twin_corrections": twin_corrections}
+            if twin_search is not None:
+                kw["options"]["twin_search"] = twin_search
         if first_drive != "inverse":
             kw["options"] = {**kw.get("options", {}), "first_drive": first_drive}
         if jobs == 1:

@@ -84,6 +84,33 @@ MODE_SCAN = 12
 #: Transient at the start of each identification record left out of the fit, s.
 SKIP = 1.0
 
+#: Hz: the band edges of a twin correction's band search (:func:`twin_correction`,
+#: ``twin_search``; its bands run from 0 to the first edge and from the last to the
+#: correction band's top). Above 16 Hz the friction's ringing and the plate mode want
+#: other gains than the band below: with one 16-40 Hz band (the indicators' PSD band)
+#: heavy-slow x vertical-dominant played 2.36 and, sixth, 1.83 x tolerance; with these
+#: 1.86 and 1.75. Set on four development cases (not the robustness family), like the
+#: gains below.
+SEARCH_EDGES = (4.0, 8.0, 16.0, 25.0)
+#: The band search's first gain in each band, its growth after an offline play that
+#: improved, its division after one that did not, the largest gain, and the gain below
+#: which a band is given up.
+SEARCH_GAIN = 0.3
+SEARCH_GROWTH = 1.5
+SEARCH_SHRINK = 3.0
+SEARCH_MAX_GAIN = 1.0
+SEARCH_MIN_GAIN = 0.03
+
+#: The twin's trust: the share of the rig's worst DOF over its tolerance that one twin
+#: correction may promise to remove (the band search stops there), at the start and at
+#: most; halved after a play that realised less than :data:`TRUST_SHRINK_BELOW` of the
+#: promise, grown 1.5x after one that realised more than :data:`TRUST_GROW_ABOVE`
+#: (a trust region, with the twin as the model).
+TRUST = 0.6
+TRUST_MAX = 0.9
+TRUST_SHRINK_BELOW = 0.25
+TRUST_GROW_ABOVE = 0.75
+
 
 @dataclass(frozen=True)
 class Twin:
@@ -349,11 +376,12 @@ def twin_first_drive(rep: Replication, twin: Twin, *, plays: int) -> tuple[TimeH
     """Iterate ``rep``'s target ``plays`` times offline on ``twin`` (noise-free), from
     ``rep``'s model; returns the best drive (leg channels) and each offline play's worst
     true RMS error ratio."""
-    return _offline(rep, twin, plays=plays, gain=rep.options.gain)
+    best, worst, _ = _offline(rep, twin, plays=plays, gain=rep.options.gain)
+    return best, worst
 
 
 def twin_correction(rep: Replication, twin: Twin, drive: TimeHistory, response: TimeHistory, *,
-                    plays: int) -> tuple[TimeHistory, list[float]]:
+                    plays: int, search: int = 0, floor: float = 0.0) -> tuple[TimeHistory, list[float], float]:
     """The drive after ``drive`` solved offline on ``twin``: the rig's response to ``drive``
     differs from the twin's by what the twin does not know (noise, unmodelled physics); that
     difference, band-limited, is added to the target, and ``plays`` engine iterations on the
@@ -370,23 +398,62 @@ def twin_correction(rep: Replication, twin: Twin, drive: TimeHistory, response: 
     rig's plays then 0.403, 0.369, 0.370 and stop at 0.8, 0.403 ... 0.250 at 0.3, 0.403 ...
     0.203 in 6 at 0.15).
 
+    After them, with ``search`` > 0, a band search (:func:`_band_search`) goes on from the
+    better of ``drive`` and their best, by the worst DOF over its tolerance: the error is
+    corrected one band (:data:`SEARCH_EDGES`) at a time (the band holding the most of it
+    first), each band at its own gain, kept where the twin improves, from the rig's model
+    (not the offline plays' secant updates, which made the search find almost nothing).
+    The engine's corrections move every band at one gain, and from a good drive a
+    correction that helps in one band makes another worse (light-soft x XVIII, calibrated
+    twin: the rig's second play 1.30 x tolerance after the engine's 8 offline corrections,
+    0.91 with the band search after them).
+
     Args:
         rep: the rig's replication (its target, model, band and options).
         twin: a calibrated twin.
         drive: the leg drive the rig played.
         response: the rig's response to it (its sensors).
         plays: offline corrections on the twin.
+        search: offline plays of the band search (0: none).
+        floor: the band search stops once the twin's worst DOF over tolerance is at or
+            below this (the trust region: what one correction may promise).
+
+    Returns:
+        The drive (legs), every offline play's worst true RMS error ratio, and the twin's
+        worst DOF over tolerance for that drive (what it predicts the rig will show).
     """
-    return _offline(rep, twin, plays=plays + 1, gain=rep.options.twin_gain, start=(drive, response))
+    return _offline(rep, twin, plays=plays + 1, gain=rep.options.twin_gain, start=(drive, response),
+                    search=search, floor=floor)
+
+
+def next_trust(trust: float, *, base: float, predicted: float, realised: float) -> float:
+    """The twin's trust after a play of a drive it corrected (a trust region's update, the
+    twin being the model): ``base`` is the worst DOF over its tolerance of the play the
+    correction was solved from, ``predicted`` the twin's for the corrected drive, and
+    ``realised`` the rig's. Halved when the rig realised less than
+    :data:`TRUST_SHRINK_BELOW` of the promised improvement (or got worse), grown 1.5x (to at
+    most :data:`TRUST_MAX`) when it realised more than :data:`TRUST_GROW_ABOVE`; unchanged
+    when nothing was promised (the twin found no improvement, or made no prediction: NaN)."""
+    promised = base - predicted
+    if not promised > 0:
+        return trust
+    ratio = (base - realised) / promised
+    if ratio < TRUST_SHRINK_BELOW:
+        return trust / 2.0
+    if ratio > TRUST_GROW_ABOVE:
+        return min(trust * 1.5, TRUST_MAX)
+    return trust
 
 
 def _offline(rep: Replication, twin: Twin, *, plays: int, gain: Gain,
-             start: tuple[TimeHistory, TimeHistory] | None = None) -> tuple[TimeHistory, list[float]]:
+             start: tuple[TimeHistory, TimeHistory] | None = None, search: int = 0,
+             floor: float = 0.0) -> tuple[TimeHistory, list[float], float]:
     """``plays`` engine plays of ``rep``'s target on the noise-free ``twin``, at ``gain``:
     from ``rep``'s model and its inverse's drive, or, with ``start`` (a drive and the rig's
     response to it), from that drive with the rig's difference from the twin added to the
-    target (its twin play is the first). Returns the best drive and every play's worst true
-    RMS error ratio."""
+    target (its twin play is the first), then ``search`` plays of the band search down to
+    ``floor``. Returns the best drive, every play's worst true RMS error ratio, and the
+    best drive's worst DOF over ``rep``'s tolerance on the twin (NaN without the search)."""
     from shakerlab.simulator import SimulatorBackend
     from shakerlab.twr.indicators import band_limit
 
@@ -415,4 +482,71 @@ def _offline(rep: Replication, twin: Twin, *, plays: int, gain: Gain,
             worst.append(float(res.indicators.rms_ratio.max()))
             if res.iteration >= plays:
                 break
-        return inner.best_drive, worst
+        if not search:
+            return inner.best_drive, worst, math.nan
+        search_from = [inner.best_drive] if start is None else [start[0], inner.best_drive]
+        inner.use_model(rep.fine_model)     # the rig's model, not the offline plays' secant updates
+        return _band_search(inner, search_from, plays=search, tolerances=rep.tolerances,
+                            floor=floor, worst=worst)
+
+
+def _band_search(inner: Replication, drives: Sequence[TimeHistory], *, plays: int,
+                 tolerances: FloatArray, floor: float, worst: list[float]) -> tuple[TimeHistory, list[float], float]:
+    """The band search of :func:`twin_correction` on ``inner`` (a replication on the twin,
+    its backend armed): from the best of ``drives`` (leg drives, scored by playing them),
+    up to ``plays`` offline plays, each correcting one band (:data:`SEARCH_EDGES`) of the last kept play's
+    error at that band's gain; an improvement is kept (and the band's gain grows), a
+    failure divides the gain, and a band whose gain falls below :data:`SEARCH_MIN_GAIN` is
+    given up; the search ends when every band is, when the budget is spent, or when the
+    worst DOF over ``tolerances`` is at or below ``floor``. Appends every play's worst true
+    RMS error ratio to ``worst``; returns the kept drive (legs), ``worst``, and its score."""
+    import scipy.fft
+
+    from shakerlab.twr.update import correct_drive
+
+    names = inner.rig.drive_names
+    resp_names = inner.rig.response_names
+
+    def play(d: FloatArray) -> tuple[float, FloatArray]:
+        legs = inner._legs_of(d)
+        if inner._envelope_messages(legs):
+            return math.inf, np.zeros((0, 0))      # never kept: the rig may not play it
+        inner.backend.arm()
+        response = inner.backend.play(inner._leg_history(legs))
+        sensors = np.column_stack([response.column(n) for n in resp_names])
+        ratio = inner._indicators(sensors).rms_ratio
+        worst.append(float(ratio.max()))
+        return float(np.max(ratio / tolerances)), inner._error(sensors)[0]
+
+    def coordinates(legs: TimeHistory) -> FloatArray:
+        data = inner.space.drive_from_legs(np.column_stack([legs.column(n) for n in names]))
+        return data[inner.span] if inner.options.periodic else data
+
+    starts = [coordinates(d) for d in drives]
+    score, error, drive = min(((*play(d), d) for d in starts), key=lambda t: t[0])
+    edges = [0.0, *SEARCH_EDGES, math.inf]
+    f = inner.line_frequencies
+    masks = [((f >= lo) & (f < hi)).astype(float) for lo, hi in zip(edges[:-1], edges[1:], strict=True)]
+    gains = [SEARCH_GAIN] * len(masks)
+    given_up: set[int] = set()
+    spent = 0
+    while spent < plays and score > floor:
+        spec = np.abs(scipy.fft.rfft(error * inner.weights[None, :], axis=0)[inner.lines]) ** 2
+        share = [float(spec[m > 0].sum()) for m in masks]
+        open_bands = [b for b in np.argsort(share)[::-1] if b not in given_up and share[b] > 0]
+        if not open_bands:
+            break
+        b = int(open_bands[0])
+        new = correct_drive(drive, error, inner._hinv, inner.lines, gain=gains[b] * masks[b][:, None],
+                            taper=inner.taper, rest=inner._rest)
+        new_score, new_error = play(new)
+        spent += 1
+        if new_score < score:
+            score, error, drive = new_score, new_error, new
+            gains[b] = min(gains[b] * SEARCH_GROWTH, SEARCH_MAX_GAIN)
+        else:
+            gains[b] /= SEARCH_SHRINK
+            if gains[b] < SEARCH_MIN_GAIN:
+                given_up.add(b)
+    return inner._leg_history(inner._legs_of(drive)), worst, score
+

@@ -107,14 +107,14 @@ def open_backend_from_args(args: Any, rig: Any) -> Any:
     return open_backend(args.backend, rig, **backend_config(args))
 
 
-def count_type(option: str, what: str) -> Callable[[str], int]:
-    """argparse ``type``: a whole number >= 1, its errors in the option's words."""
+def count_type(option: str, what: str, *, minimum: int = 1) -> Callable[[str], int]:
+    """argparse ``type``: a whole number >= ``minimum``, its errors in the option's words."""
     def parse(text: str) -> int:
         try:
             n = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{option} takes a whole number of {what}, not {text!r}") from None
-        if n < 1:
-            raise argparse.ArgumentTypeError(f"{option} must be at least 1, got {n}")
+        if n < minimum:
+            raise argparse.ArgumentTypeError(f"{option} must be at least {minimum}, got {n}")
         return n
     return parse

@@ -49,6 +49,10 @@ def register(sub: Any) -> None:
                    dest="twin_corrections",
                    help="robustness: solve every correction on the twin too, with N offline plays (implies "
                         "--first-drive twin)")
+    p.add_argument("--twin-search", type=count_type("--twin-search", "offline plays", minimum=0), metavar="N",
+                   dest="twin_search",
+                   help="robustness, with --twin-corrections: offline plays of each correction's band search "
+                        "(default 20; 0: none)")
     p.set_defaults(func=bench_command)
 
 
@@ -103,7 +107,7 @@ def bench_command(args: argparse.Namespace) -> int:
             func = getattr(importlib.import_module(module_name), func_name)
             kw: dict[str, Any] = {"quick": args.quick}
             params = inspect.signature(func).parameters
-            for key in ("seed", "jobs", "first_drive", "twin_corrections"):
+            for key in ("seed", "jobs", "first_drive", "twin_corrections", "twin_search"):
                 if getattr(args, key) is not None and key in params:
                     kw[key] = getattr(args, key)
             sections[area] = _normalise(func(**kw))

@@ -79,6 +79,10 @@ def _add_iteration_arguments(p: argparse.ArgumentParser) -> None:
                         "simulator calibrated to the identification's records (about 2 min of computing)")
     p.add_argument("--twin-corrections", type=count_type("--twin-corrections", "offline plays"), default=None, metavar="N", dest="twin_corrections",
                    help="with --first-drive twin: solve every correction on the twin too, N offline plays each")
+    p.add_argument("--twin-search", type=count_type("--twin-search", "offline plays", minimum=0), default=None, metavar="N",
+                   dest="twin_search",
+                   help="with --twin-corrections: offline plays of each correction's band search on the twin "
+                        "(default 20; 0: none)")
 
 
 # --------------------------------------------------------------------------- commands
@@ -103,6 +107,8 @@ def _options(args: argparse.Namespace) -> Any:
         extra["first_drive"] = args.first_drive
     if getattr(args, "twin_corrections", None):
         extra["twin_corrections"] = args.twin_corrections
+    if getattr(args, "twin_search", None) is not None:
+        extra["twin_search"] = args.twin_search
     return make_options(tolerance=args.tolerance, max_iterations=args.max_iterations, phase_seed=args.seed,
                         **extra)
 
