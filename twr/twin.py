@@ -522,6 +522,8 @@ def _band_search(inner: Replication, drives: Sequence[TimeHistory], *, plays: in
         data = inner.space.drive_from_legs(np.column_stack([legs.column(n) for n in names]))
         return data[inner.span] if inner.options.periodic else data
 
+    hinv = inner._hinv
+    assert hinv is not None, "the twin's replication has the rig's model"
     starts = [coordinates(d) for d in drives]
     score, error, drive = min(((*play(d), d) for d in starts), key=lambda t: t[0])
     edges = [0.0, *SEARCH_EDGES, math.inf]
@@ -537,7 +539,7 @@ def _band_search(inner: Replication, drives: Sequence[TimeHistory], *, plays: in
         if not open_bands:
             break
         b = int(open_bands[0])
-        new = correct_drive(drive, error, inner._hinv, inner.lines, gain=gains[b] * masks[b][:, None],
+        new = correct_drive(drive, error, hinv, inner.lines, gain=gains[b] * masks[b][:, None],
                             taper=inner.taper, rest=inner._rest)
         new_score, new_error = play(new)
         spent += 1
