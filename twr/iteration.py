@@ -838,11 +838,10 @@ class Replication:
 
         It is solved from the play with the lowest worst DOF over its tolerance so far (a
         play the twin's last correction made worse is not corrected from), and its band
-        search may promise to remove at most the twin's trust times that score: the trust
-        starts at :data:`~shakerlab.twr.twin.TRUST`, is halved after a play that realised
-        less than a quarter of what the twin promised and grows after one that realised
-        more than three quarters (a trust region with the twin as its model: where the
-        twin's predictions of a change miss, its corrections are kept small)."""
+        search may promise to remove at most the twin's trust times that score (from
+        :data:`~shakerlab.twr.twin.TRUST`, updated after every play by
+        :func:`~shakerlab.twr.twin.next_trust` from what the rig realised of the promise:
+        where the twin's predictions of a change miss, its corrections are kept small)."""
         assert self.twin is not None
         score = float(np.max(self._history[-1].rms_ratio / self.tolerances))
         trust = self.twin_trust[-1] if self.twin_trust else twin.TRUST
