@@ -396,3 +396,26 @@ def test_noise_identification_and_h1() -> None:
     worst = [r.indicators.worst_rms_ratio for r in rep.iterate()]
     # down to the sensor-noise floor (about 0.02 of the smallest target channel here)
     assert worst[-1] < 0.04 and worst[-1] < worst[0]
+
+
+def test_secant_update_keeps_the_model_where_the_drive_did_not_move():
+    """Lines where the drive did not change keep their model exactly, without a floating-point
+    warning from the trust region (an update of size 0 is not shortened); where it moved,
+    the update is bounded by the trust region (``limit`` times the model's norm)."""
+    import warnings
+
+    from shakerlab.twr.update import secant_update
+
+    rng = np.random.default_rng(1)
+    # a model of norm ~100 (the rig's, m/s^2 per m of leg, are ~(2 pi f)^2: 4000 at 10 Hz);
+    # bound / tiny overflowed there
+    h = 100.0 * (rng.standard_normal((40, 3, 2)) + 1j * rng.standard_normal((40, 3, 2)))
+    d = np.zeros((40, 2), complex)
+    d[:20] = rng.standard_normal((20, 2))
+    r = np.einsum("frd,fd->fr", h, d) + 0.1 * rng.standard_normal((40, 3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = secant_update(h, d, r, half_width=0, limit=0.5)
+    assert np.array_equal(out[20:], h[20:])
+    moved = np.linalg.norm(out[:20] - h[:20], axis=(1, 2))
+    assert np.all(moved <= 0.5 * np.linalg.norm(h[:20], axis=(1, 2)) * (1 + 1e-12)) and moved.max() > 0

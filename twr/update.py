@@ -185,7 +185,10 @@ def secant_update(
     if limit is not None:
         size = np.linalg.norm(dh, axis=(1, 2))
         bound = limit * np.linalg.norm(h, axis=(1, 2))
-        dh = dh * np.minimum(1.0, bound / np.maximum(size, np.finfo(float).tiny))[:, None, None]
+        scale = np.ones_like(size)
+        over = size > bound                       # only there is the update shortened
+        scale[over] = bound[over] / size[over]
+        dh = dh * scale[:, None, None]
     return np.asarray(h + dh)
 
 
