@@ -353,8 +353,7 @@ def history_rows(run: RunFile) -> list[dict[str, Any]]:
         missed = worst_model_error(summary.get("model_error"))
         rows.append({"iteration": int(k), "worst_rms_error_ratio": float(ind.rms_ratio[j]),
                      "worst_name": str(ind.names[j]), "gain": float(summary.get("gain_scale", 1.0)),
-                     "worst_over_tolerance": float(np.max(ind.rms_ratio / np.asarray(tol)))
-                     if tol is not None else None,
+                     "worst_over_tolerance": ind.over_tolerance(tol) if tol is not None else None,
                      "model_error": missed[1] if missed else None,
                      "model_error_name": missed[0] if missed else None,
                      "twin_predicted": summary.get("twin_correction", {}).get("predicted_worst_over_tolerance")})

@@ -182,6 +182,11 @@ class Indicators:
         """``sqrt(mean over channels of the energy ratios)``: every channel counted at its own level."""
         return float(np.sqrt(np.mean(self.energy_ratio)))
 
+    def over_tolerance(self, tolerances: ArrayLike) -> float:
+        """The largest true RMS ratio over its channel's tolerance (``(n_channels,)`` or one
+        for all): at most 1 when every channel is within its tolerance."""
+        return float(np.max(self.rms_ratio / np.asarray(tolerances, dtype=float)))
+
     def within(self, tolerance: float) -> bool:
         """True when every channel's true RMS ratio is at most ``tolerance``."""
         return bool(np.all(self.rms_ratio <= tolerance))

@@ -194,7 +194,7 @@ class Replication:
         self.twin_correction_worst: list[list[float]] = []   # each twin correction's, likewise
         self.twin_trust: list[float] = []           # the trust each twin correction was given
         self.twin_predicted: list[float] = []       # its drive's worst DOF / tolerance on the twin
-        self._twin_offset = 0                       # iterations before the first twin correction's base
+        self._twin_solved: dict[int, dict[str, Any]] = {}   # iteration -> how its drive was solved on the twin
         self._twin_base: tuple[TimeHistory, TimeHistory, float] | None = None   # legs, response, score
         self._twin_prediction = math.nan          # the twin's score for the drive it gave last
         self._h: ComplexArray | None = None        # fine-grid model (n_lines, n_resp, n_drive)
@@ -547,12 +547,7 @@ class Replication:
         DOF over its tolerance for it (what it predicted the rig would show), the trust it
         was given and its offline plays' worst error; None when it was not (the first
         drive, or corrections without the twin)."""
-        k = iteration - 2 - self._twin_offset
-        if not 0 <= k < len(self.twin_predicted):
-            return None
-        predicted = self.twin_predicted[k]
-        return {"predicted_worst_over_tolerance": None if math.isnan(predicted) else predicted,
-                "trust": self.twin_trust[k], "offline_worst": list(self.twin_correction_worst[k])}
+        return self._twin_solved.get(iteration)
 
     def _model_on(self, frf: FRF | None, f: FloatArray) -> ComplexArray:
         """``frf`` at ``f`` (Hz), interpolated as a residual to the nominal model (None: the nominal model)."""
@@ -633,15 +628,14 @@ class Replication:
             raise ReplicationError(f"drive has {drive.n_samples} samples; this replication plays "
                                    f"{self.n_played}")
         if set(drive.names) == set(self.rig.drive_names):
-            legs = np.column_stack([drive.column(n) for n in self.rig.drive_names])
-            data = self.space.drive_from_legs(legs)
+            data = self.drive_from_legs(drive)
         elif set(drive.names) == set(self.space.drive_names):
             data = np.column_stack([drive.column(n) for n in self.space.drive_names])
+            if self.options.periodic:
+                data = data[self.span]
         else:
             raise ReplicationError(f"drive channels {list(drive.names)} are neither the legs nor "
                                    f"{list(self.space.drive_names)}")
-        if self.options.periodic:
-            data = data[self.span]
         self._iteration = iteration - 1
         self._history = []
         self._best = None
@@ -652,7 +646,6 @@ class Replication:
         self._finished = None
         self._twin_base = None
         self._twin_prediction = math.nan
-        self._twin_offset = iteration - 1 - len(self.twin_predicted)
         self._drive = data
         if response is not None:
             self._iteration = iteration
@@ -843,7 +836,7 @@ class Replication:
         :func:`~shakerlab.twr.twin.next_trust` from what the rig realised of the promise:
         where the twin's predictions of a change miss, its corrections are kept small)."""
         assert self.twin is not None
-        score = float(np.max(self._history[-1].rms_ratio / self.tolerances))
+        score = self._history[-1].over_tolerance(self.tolerances)
         trust = self.twin_trust[-1] if self.twin_trust else twin.TRUST
         if self._twin_base is not None:
             trust = twin.next_trust(trust, base=self._twin_base[2], predicted=self._twin_prediction,
@@ -857,13 +850,21 @@ class Replication:
         self.twin_trust.append(trust)
         self.twin_predicted.append(self._twin_prediction)
         self.twin_correction_worst.append(worst)
+        predicted = None if math.isnan(self._twin_prediction) else self._twin_prediction
+        self._twin_solved[self._iteration + 1] = {"predicted_worst_over_tolerance": predicted, "trust": trust,
+                                                  "offline_worst": list(worst)}
         return self._checked_twin_drive(best, "corrected drive (from the twin)")
+
+    def drive_from_legs(self, legs: TimeHistory) -> FloatArray:
+        """The drive record (iteration coordinates; the span of a periodic target) that plays
+        the leg drive ``legs`` (a played record, leg channels)."""
+        data = self.space.drive_from_legs(np.column_stack([legs.column(n) for n in self.rig.drive_names]))
+        return data[self.span] if self.options.periodic else data
 
     def _checked_twin_drive(self, legs: TimeHistory, what: str) -> FloatArray:
         """A leg drive the twin's replication played, in this replication's coordinates and
         record, checked against the rig's envelope."""
-        data = self.space.drive_from_legs(np.column_stack([legs.column(n) for n in self.rig.drive_names]))
-        drive = data[self.span] if self.options.periodic else data
+        drive = self.drive_from_legs(legs)
         self._check_envelope(self._legs_of(drive), what)
         return drive
 
@@ -901,7 +902,7 @@ class Replication:
             ind_time = time.perf_counter() - t2 - self._update_time
             # solved on the twin, a correction aims at the worst DOF over its tolerance, and
             # the stall rule watches that (the overall ratio can stand while it falls)
-            progress = ([float(np.max(h.rms_ratio / self.tolerances)) for h in self._history]
+            progress = ([h.over_tolerance(self.tolerances) for h in self._history]
                         if self._twin_corrects else None)
             status = stop_reason(self._history, self.options.stop, self._divergences, self.tolerances,
                                  progress=progress)

@@ -504,7 +504,6 @@ def _band_search(inner: Replication, drives: Sequence[TimeHistory], *, plays: in
 
     from shakerlab.twr.update import correct_drive
 
-    names = inner.rig.drive_names
     resp_names = inner.rig.response_names
 
     def play(d: FloatArray) -> tuple[float, FloatArray]:
@@ -514,17 +513,13 @@ def _band_search(inner: Replication, drives: Sequence[TimeHistory], *, plays: in
         inner.backend.arm()
         response = inner.backend.play(inner._leg_history(legs))
         sensors = np.column_stack([response.column(n) for n in resp_names])
-        ratio = inner._indicators(sensors).rms_ratio
-        worst.append(float(ratio.max()))
-        return float(np.max(ratio / tolerances)), inner._error(sensors)[0]
-
-    def coordinates(legs: TimeHistory) -> FloatArray:
-        data = inner.space.drive_from_legs(np.column_stack([legs.column(n) for n in names]))
-        return data[inner.span] if inner.options.periodic else data
+        ind = inner._indicators(sensors)
+        worst.append(ind.worst_rms_ratio)
+        return ind.over_tolerance(tolerances), inner._error(sensors)[0]
 
     hinv = inner._hinv
     assert hinv is not None, "the twin's replication has the rig's model"
-    starts = [coordinates(d) for d in drives]
+    starts = [inner.drive_from_legs(d) for d in drives]
     score, error, drive = min(((*play(d), d) for d in starts), key=lambda t: t[0])
     edges = [0.0, *SEARCH_EDGES, math.inf]
     f = inner.line_frequencies
