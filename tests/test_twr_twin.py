@@ -10,7 +10,7 @@ from shakerlab.errors import ReplicationError
 from shakerlab.rig import bundled_rig_path, load
 from shakerlab.signals import Channel, TimeHistory
 from shakerlab.twr import twin
-from shakerlab.twr.options import ReplicationOptions
+from shakerlab.twr.options import TWIN_TRUST_MAX, ReplicationOptions
 
 
 @pytest.fixture(scope="module")
@@ -85,6 +85,8 @@ def test_calibrate_needs_records(rig):
     ("twin_corrections", -1, "twin_corrections must be >= 0"),
     ("twin_gain", 0.0, "twin_gain must lie in"),
     ("twin_search", -1, "twin_search must be >= 0"),
+    ("twin_trust", 0.0, "twin_trust must lie in"),
+    ("twin_trust", 0.95, "twin_trust must lie in"),
 ])
 def test_twin_options_are_validated(key, value, message):
     with pytest.raises(ReplicationError, match=message):
@@ -143,12 +145,12 @@ def test_twin_first_drive_on_a_heavier_rig(rig):
     # from (here always the last: no play got worse)
     assert len(searched.twin_predicted) == len(searched_over) - 1 == len(searched.twin_trust)
     assert all(p < b for p, b in zip(searched.twin_predicted, searched_over, strict=False))
-    assert searched.twin_trust[0] == twin.TRUST
+    assert searched.twin_trust[0] == searched.options.twin_trust
     # the run file's iteration summary says how each drive was solved on the twin
     assert searched.twin_correction_record(1) is None
     record = searched.twin_correction_record(2)
     assert record is not None and record["predicted_worst_over_tolerance"] == searched.twin_predicted[0]
-    assert record["trust"] == twin.TRUST and record["offline_worst"] == searched.twin_correction_worst[0]
+    assert record["trust"] == searched.options.twin_trust and record["offline_worst"] == searched.twin_correction_worst[0]
 
 
 def test_trust_follows_what_the_rig_realised():
@@ -159,7 +161,7 @@ def test_trust_follows_what_the_rig_realised():
     assert twin.next_trust(0.6, base=2.0, predicted=1.0, realised=2.4) == pytest.approx(0.3)   # worse
     assert twin.next_trust(0.6, base=2.0, predicted=1.0, realised=1.5) == pytest.approx(0.6)   # 50 %
     assert twin.next_trust(0.6, base=2.0, predicted=1.0, realised=1.1) == pytest.approx(0.9)   # 90 %
-    assert twin.next_trust(0.8, base=2.0, predicted=1.0, realised=0.5) == pytest.approx(twin.TRUST_MAX)
+    assert twin.next_trust(0.8, base=2.0, predicted=1.0, realised=0.5) == pytest.approx(TWIN_TRUST_MAX)
     assert twin.next_trust(0.6, base=2.0, predicted=2.0, realised=1.0) == 0.6
     assert twin.next_trust(0.6, base=2.0, predicted=float("nan"), realised=1.0) == 0.6
 
@@ -197,3 +199,17 @@ def test_cli_names_a_bad_twin_search(capsys):
     with pytest.raises(SystemExit):
         main(["bench", "--only", "robustness", "--twin-search", "some"])
     assert "--twin-search takes a whole number of offline plays, not 'some'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("command", "value", "message"), [
+    ("replicate", "0", "--twin-trust must lie in (0, 0.9], got 0"),
+    ("identify", "1.5", "--twin-trust must lie in (0, 0.9], got 1.5"),
+    ("bench", "half", "--twin-trust takes a number, not 'half'"),
+])
+def test_cli_names_a_bad_twin_trust(capsys, command, value, message):
+    from shakerlab.cli import main
+
+    args = ["bench", "--only", "robustness"] if command == "bench" else [command, "--backend", "model"]
+    with pytest.raises(SystemExit):
+        main([*args, "--twin-trust", value])
+    assert message in capsys.readouterr().err

@@ -832,12 +832,12 @@ class Replication:
         It is solved from the play with the lowest worst DOF over its tolerance so far (a
         play the twin's last correction made worse is not corrected from), and its band
         search may promise to remove at most the twin's trust times that score (from
-        :data:`~shakerlab.twr.twin.TRUST`, updated after every play by
+        the option ``twin_trust``, updated after every play by
         :func:`~shakerlab.twr.twin.next_trust` from what the rig realised of the promise:
         where the twin's predictions of a change miss, its corrections are kept small)."""
         assert self.twin is not None
         score = self._history[-1].over_tolerance(self.tolerances)
-        trust = self.twin_trust[-1] if self.twin_trust else twin.TRUST
+        trust = self.twin_trust[-1] if self.twin_trust else self.options.twin_trust
         if self._twin_base is not None:
             trust = twin.next_trust(trust, base=self._twin_base[2], predicted=self._twin_prediction,
                                     realised=score)

@@ -16,6 +16,9 @@ from shakerlab.twr.indicators import DEFAULT_BAND, StopCriteria
 from shakerlab.twr.setpoints import MAX_ORDER
 from shakerlab.twr.space import SPACES
 
+#: The twin's largest trust (:func:`shakerlab.twr.twin.next_trust`; the option ``twin_trust``).
+TWIN_TRUST_MAX = 0.9
+
 FloatArray = NDArray[np.float64]
 
 
@@ -195,6 +198,10 @@ class ReplicationOptions:
             ``twin_corrections`` (0: none): one band of the error corrected at a time, at
             that band's own gain, within the twin's trust
             (:func:`~shakerlab.twr.twin.twin_correction`).
+        twin_trust: the twin's starting trust, the share of the rig's worst DOF over its
+            tolerance that the first twin correction may promise to remove (in (0, 0.9]:
+            :data:`TWIN_TRUST_MAX`); later ones follow what the rig realised
+            (:func:`~shakerlab.twr.twin.next_trust`).
         twin_records: identification records the twin's fit uses.
         psd_bands, fatigue, comfort, wohler_exponent: indicator options.
     """
@@ -225,6 +232,7 @@ class ReplicationOptions:
     twin_corrections: int = 0
     twin_gain: float = 0.15
     twin_search: int = 20
+    twin_trust: float = 0.6
     twin_records: int = 2
     psd_bands: tuple[float, ...] | None = None
     fatigue: bool = True
@@ -266,6 +274,8 @@ class ReplicationOptions:
         _check(self.twin_corrections >= 0, f"twin_corrections must be >= 0, got {self.twin_corrections!r}")
         _check(0 < self.twin_gain <= 2, f"twin_gain must lie in (0, 2], got {self.twin_gain!r}")
         _check(self.twin_search >= 0, f"twin_search must be >= 0, got {self.twin_search!r}")
+        _check(0 < self.twin_trust <= TWIN_TRUST_MAX,
+               f"twin_trust must lie in (0, {TWIN_TRUST_MAX:g}], got {self.twin_trust!r}")
         _check(self.twin_records >= 1, f"twin_records must be >= 1, got {self.twin_records!r}")
         _check(self.setpoint_shaping in range(MAX_ORDER + 1),
                f"setpoint_shaping {self.setpoint_shaping!r} must be an order 0..{MAX_ORDER}")

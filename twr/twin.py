@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shakerlab.errors import ReplicationError
+from shakerlab.twr.options import TWIN_TRUST_MAX
 
 if TYPE_CHECKING:
     from shakerlab.rig import Rig
@@ -102,12 +103,11 @@ SEARCH_MAX_GAIN = 1.0
 SEARCH_MIN_GAIN = 0.03
 
 #: The twin's trust: the share of the rig's worst DOF over its tolerance that one twin
-#: correction may promise to remove (the band search stops there), at the start and at
-#: most; halved after a play that realised less than :data:`TRUST_SHRINK_BELOW` of the
-#: promise, grown 1.5x after one that realised more than :data:`TRUST_GROW_ABOVE`
-#: (a trust region, with the twin as the model).
-TRUST = 0.6
-TRUST_MAX = 0.9
+#: correction may promise to remove (the band search stops there): from the option
+#: ``twin_trust`` at the start, at most :data:`~shakerlab.twr.options.TWIN_TRUST_MAX`;
+#: halved after a play that realised less than :data:`TRUST_SHRINK_BELOW` of the promise,
+#: grown 1.5x after one that realised more than :data:`TRUST_GROW_ABOVE` (a trust region,
+#: with the twin as the model).
 TRUST_SHRINK_BELOW = 0.25
 TRUST_GROW_ABOVE = 0.75
 
@@ -432,7 +432,7 @@ def next_trust(trust: float, *, base: float, predicted: float, realised: float) 
     correction was solved from, ``predicted`` the twin's for the corrected drive, and
     ``realised`` the rig's. Halved when the rig realised less than
     :data:`TRUST_SHRINK_BELOW` of the promised improvement (or got worse), grown 1.5x (to at
-    most :data:`TRUST_MAX`) when it realised more than :data:`TRUST_GROW_ABOVE`; unchanged
+    most :data:`~shakerlab.twr.options.TWIN_TRUST_MAX`) when it realised more than :data:`TRUST_GROW_ABOVE`; unchanged
     when nothing was promised (the twin found no improvement, or made no prediction: NaN)."""
     promised = base - predicted
     if not promised > 0:
@@ -441,7 +441,7 @@ def next_trust(trust: float, *, base: float, predicted: float, realised: float) 
     if ratio < TRUST_SHRINK_BELOW:
         return trust / 2.0
     if ratio > TRUST_GROW_ABOVE:
-        return min(trust * 1.5, TRUST_MAX)
+        return min(trust * 1.5, TWIN_TRUST_MAX)
     return trust
 
 

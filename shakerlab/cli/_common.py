@@ -107,6 +107,19 @@ def open_backend_from_args(args: Any, rig: Any) -> Any:
     return open_backend(args.backend, rig, **backend_config(args))
 
 
+def twin_trust_type(text: str) -> float:
+    """argparse ``type`` of ``--twin-trust``: a share in (0, the twin's largest trust]."""
+    from shakerlab.twr.options import TWIN_TRUST_MAX  # here: the CLI's import stays numpy-free
+
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--twin-trust takes a number, not {text!r}") from None
+    if not 0 < x <= TWIN_TRUST_MAX:
+        raise argparse.ArgumentTypeError(f"--twin-trust must lie in (0, {TWIN_TRUST_MAX:g}], got {text}")
+    return x
+
+
 def count_type(option: str, what: str, *, minimum: int = 1) -> Callable[[str], int]:
     """argparse ``type``: a whole number >= ``minimum``, its errors in the option's words."""
     def parse(text: str) -> int:

@@ -15,7 +15,7 @@ import os
 import platform
 from typing import Any
 
-from shakerlab.cli._common import count_type
+from shakerlab.cli._common import count_type, twin_trust_type
 
 #: area -> "module:function(quick: bool) -> mapping"
 BENCHMARKS: dict[str, str] = {
@@ -53,6 +53,9 @@ def register(sub: Any) -> None:
                    dest="twin_search",
                    help="robustness, with --twin-corrections: offline plays of each correction's band search "
                         "(default 20; 0: none)")
+    p.add_argument("--twin-trust", type=twin_trust_type, metavar="SHARE",
+                   dest="twin_trust",
+                   help="robustness, with --twin-corrections: the twin's starting trust (default 0.6)")
     p.set_defaults(func=bench_command)
 
 
@@ -107,7 +110,7 @@ def bench_command(args: argparse.Namespace) -> int:
             func = getattr(importlib.import_module(module_name), func_name)
             kw: dict[str, Any] = {"quick": args.quick}
             params = inspect.signature(func).parameters
-            for key in ("seed", "jobs", "first_drive", "twin_corrections", "twin_search"):
+            for key in ("seed", "jobs", "first_drive", "twin_corrections", "twin_search", "twin_trust"):
                 if getattr(args, key) is not None and key in params:
                     kw[key] = getattr(args, key)
             sections[area] = _normalise(func(**kw))

@@ -27,7 +27,12 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from shakerlab.cli._common import add_backend_arguments, add_rig_argument, count_type
+from shakerlab.cli._common import (
+    add_backend_arguments,
+    add_rig_argument,
+    count_type,
+    twin_trust_type,
+)
 from shakerlab.cli.console import RichProgress, make_console, print_indicator_tables
 
 
@@ -83,6 +88,11 @@ def _add_iteration_arguments(p: argparse.ArgumentParser) -> None:
                    dest="twin_search",
                    help="with --twin-corrections: offline plays of each correction's band search on the twin "
                         "(default 20; 0: none)")
+    p.add_argument("--twin-trust", type=twin_trust_type, default=None,
+                   metavar="SHARE", dest="twin_trust",
+                   help="with --twin-corrections: the share of the worst DOF over its tolerance that the first "
+                        "twin correction may promise to remove (default 0.6); later ones follow what the rig "
+                        "realised")
 
 
 # --------------------------------------------------------------------------- commands
@@ -109,6 +119,8 @@ def _options(args: argparse.Namespace) -> Any:
         extra["twin_corrections"] = args.twin_corrections
     if getattr(args, "twin_search", None) is not None:
         extra["twin_search"] = args.twin_search
+    if getattr(args, "twin_trust", None) is not None:
+        extra["twin_trust"] = args.twin_trust
     return make_options(tolerance=args.tolerance, max_iterations=args.max_iterations, phase_seed=args.seed,
                         **extra)
 
