@@ -121,7 +121,7 @@ def bench_compute(repeats: int = 5) -> dict[str, Any]:
     from shakerlab.simulator.linear import LinearPlant
     from shakerlab.twr.estimate import h1
     from shakerlab.twr.excitation import band_limited_noise
-    from shakerlab.twr.iteration import Replication, correct_drive
+    from shakerlab.twr.iteration import Replication
     from shakerlab.twr.setpoints import on_grid
 
     rig = rigfile.load()
@@ -134,19 +134,17 @@ def bench_compute(repeats: int = 5) -> dict[str, Any]:
     drive = np.zeros((rep.n_record, 6))
     error = rep._desired          # a full-size error record
     times = []
-    assert rep._hinv is not None          # use_model computed the inverse
     step = rig.setpoint_step                       # the simulated controllers' setpoint grid
     on_grid(np.zeros((16, 6)), step)                 # compile the error-feedback loop first
     for _ in range(repeats):
         t0 = time.perf_counter()
-        new = correct_drive(drive, error, rep._hinv, rep.lines, gain=rep._gain, taper=rep.taper,
-                            rest=rep._rest)
+        new = rep.corrected(drive, error, gain=rep._gain)
         on_grid(rep.space.legs(new), step, order=rep.options.setpoint_shaping)   # as played
         times.append(time.perf_counter() - t0)
     # between two plays: the last play (drive d1 -> response r1) after one before it (d0 -> r0)
     rng = np.random.default_rng(1)
-    d0 = correct_drive(drive, error, rep._hinv, rep.lines, gain=rep._gain, taper=rep.taper, rest=rep._rest)
-    d1 = correct_drive(d0, 0.2 * error, rep._hinv, rep.lines, gain=rep._gain, taper=rep.taper, rest=rep._rest)
+    d0 = rep.corrected(drive, error, gain=rep._gain)
+    d1 = rep.corrected(d0, 0.2 * error, gain=rep._gain)
     r0 = rep._desired * 0.7 + 1e-3 * rng.standard_normal(rep._desired.shape)
     r1 = rep._desired * 0.9 + 1e-3 * rng.standard_normal(rep._desired.shape)
     h_start = rep._h
@@ -158,7 +156,7 @@ def bench_compute(repeats: int = 5) -> dict[str, Any]:
         rep._update_model(d0, r0)
         t0 = time.perf_counter()
         rep._update_model(d1, r1)
-        new = correct_drive(d1, error, rep._hinv, rep.lines, gain=rep._gain, taper=rep.taper, rest=rep._rest)
+        new = rep.corrected(d1, error, gain=rep._gain)
         legs = on_grid(rep.space.legs(new), step, order=rep.options.setpoint_shaping)
         rep._check_envelope(legs, "corrected drive")
         if k:

@@ -387,6 +387,44 @@ class Replication:
     def _leg_history(self, legs: FloatArray) -> TimeHistory:
         return self._history_of(legs, self.rig.drive_names, ("m",) * 6)
 
+    def leg_drive(self, drive: FloatArray) -> TimeHistory:
+        """The leg drive (leg channels, m, the played record) that plays ``drive`` (a drive
+        record, iteration coordinates); :meth:`drive_from_legs` goes the other way."""
+        return self._leg_history(self._legs_of(drive))
+
+    def target_shifted(self, shift: FloatArray) -> TimeHistory:
+        """The target plus ``shift`` (``(n_samples, n_target)``, the target's channels and
+        units): a target moved by what a model misses of the rig (:mod:`.twin`)."""
+        return self._history_of(self._target_data + shift, self._target_names, self._target_units)
+
+    def corrected(self, drive: FloatArray, error: FloatArray, *, gain: FloatArray | float) -> FloatArray:
+        """``drive`` plus the model's inverse times ``error`` times ``gain`` (eq. 7.2), tapered
+        and ending at home: drive and error records in iteration coordinates, ``gain`` a
+        scalar or ``(n_lines, n_response)`` per correction line and channel. Not checked
+        against the envelope (:meth:`trial` and the iteration do that)."""
+        if self._hinv is None:
+            raise ReplicationError("a correction needs a model: use_model(identification or FRF) first")
+        return correct_drive(drive, error, self._hinv, self.lines, gain=gain, taper=self.taper, rest=self._rest)
+
+    def trial(self, drive: FloatArray) -> tuple[Indicators, FloatArray] | None:
+        """Play ``drive`` (a drive record, iteration coordinates) outside the iteration: its
+        indicators and its error record (as the iteration's, target minus response, iteration
+        coordinates), or None when it leaves the rig file's envelope (it is then not played).
+        The history, the best drive and the model are untouched: what an offline search on
+        a twin needs (:mod:`.twin`)."""
+        legs = self._legs_of(drive)
+        if self._envelope_messages(legs):
+            return None
+        self._ensure_armed()
+        response = self.backend.play(self._leg_history(legs))
+        sensors = np.column_stack([response.column(n) for n in self.rig.response_names])
+        return self._indicators(sensors), self._error(sensors)[0]
+
+    @property
+    def last_indicators(self) -> Indicators | None:
+        """The indicators of the last play the iteration absorbed (None before the first)."""
+        return self._history[-1] if self._history else None
+
     def _played(self, drive: FloatArray) -> FloatArray:
         """The played record of a drive record (cyclic extension for periodic targets)."""
         if not self.options.periodic:
@@ -807,9 +845,7 @@ class Replication:
         scale = self._gain_scale
         last = ""
         for _ in range(6):
-            new = correct_drive(base, error, self._hinv, self.lines,
-                                gain=self._gain * scale * self._line_scale[:, None],
-                                taper=self.taper, rest=self._rest)
+            new = self.corrected(base, error, gain=self._gain * scale * self._line_scale[:, None])
             try:
                 self._check_envelope(self._legs_of(new), "corrected drive")
             except (ReplicationError, ShakerlabError) as exc:
@@ -941,7 +977,7 @@ class Replication:
         """The best drive so far, leg channels, as played."""
         if self._best is None:
             raise ReplicationError("no iteration has been played yet")
-        return self._leg_history(self._legs_of(self._best[2]))
+        return self.leg_drive(self._best[2])
 
     @property
     def finished(self) -> str | None:

@@ -473,11 +473,11 @@ def _offline(rep: Replication, twin: Twin, *, plays: int, gain: Gain,
             own = backend.play(drive)
             shift = band_limit(rep.response_in_target_channels(own).data
                                - rep.response_in_target_channels(response).data, rep.fs, rep.options.band)
-            moved = rep._history_of(rep._target_data + shift, rep._target_names, rep._target_units)
-            inner = type(rep)(twin.rig, backend, moved, options=opts)
+            inner = type(rep)(twin.rig, backend, rep.target_shifted(shift), options=opts)
             inner.use_model(rep.fine_model)
             inner.resume(drive, iteration=1, response=own)
-            worst.append(float(inner._history[-1].rms_ratio.max()))
+            assert inner.last_indicators is not None     # resume absorbed the rig's play
+            worst.append(inner.last_indicators.worst_rms_ratio)
         for res in inner.iterate():
             worst.append(float(res.indicators.rms_ratio.max()))
             if res.iteration >= plays:
@@ -502,23 +502,14 @@ def _band_search(inner: Replication, drives: Sequence[TimeHistory], *, plays: in
     RMS error ratio to ``worst``; returns the kept drive (legs), ``worst``, and its score."""
     import scipy.fft
 
-    from shakerlab.twr.update import correct_drive
-
-    resp_names = inner.rig.response_names
-
     def play(d: FloatArray) -> tuple[float, FloatArray]:
-        legs = inner._legs_of(d)
-        if inner._envelope_messages(legs):
+        played = inner.trial(d)
+        if played is None:
             return math.inf, np.zeros((0, 0))      # never kept: the rig may not play it
-        inner.backend.arm()
-        response = inner.backend.play(inner._leg_history(legs))
-        sensors = np.column_stack([response.column(n) for n in resp_names])
-        ind = inner._indicators(sensors)
+        ind, error = played
         worst.append(ind.worst_rms_ratio)
-        return ind.over_tolerance(tolerances), inner._error(sensors)[0]
+        return ind.over_tolerance(tolerances), error
 
-    hinv = inner._hinv
-    assert hinv is not None, "the twin's replication has the rig's model"
     starts = [inner.drive_from_legs(d) for d in drives]
     score, error, drive = min(((*play(d), d) for d in starts), key=lambda t: t[0])
     edges = [0.0, *SEARCH_EDGES, math.inf]
@@ -534,8 +525,7 @@ def _band_search(inner: Replication, drives: Sequence[TimeHistory], *, plays: in
         if not open_bands:
             break
         b = int(open_bands[0])
-        new = correct_drive(drive, error, hinv, inner.lines, gain=gains[b] * masks[b][:, None],
-                            taper=inner.taper, rest=inner._rest)
+        new = inner.corrected(drive, error, gain=gains[b] * masks[b][:, None])
         new_score, new_error = play(new)
         spent += 1
         if new_score < score:
@@ -545,5 +535,5 @@ def _band_search(inner: Replication, drives: Sequence[TimeHistory], *, plays: in
             gains[b] /= SEARCH_SHRINK
             if gains[b] < SEARCH_MIN_GAIN:
                 given_up.add(b)
-    return inner._leg_history(inner._legs_of(drive)), worst, score
+    return inner.leg_drive(drive), worst, score
 

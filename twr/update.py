@@ -146,6 +146,14 @@ def correct_drive(
     return drive + delta
 
 
+def unpredicted(h: ComplexArray, delta_drive: ComplexArray, delta_response: ComplexArray) -> ComplexArray:
+    """``dR - H dD``, ``(n_lines, n_resp)``: the part of a measured change of response
+    (``(n_lines, n_resp)``) that the model ``h`` (``(n_lines, n_resp, n_drive)``) did not
+    predict from the change of drive (``(n_lines, n_drive)``); what the secant update
+    corrects and :func:`prediction_error` measures."""
+    return np.asarray(delta_response) - np.einsum("frd,fd->fr", h, np.asarray(delta_drive))
+
+
 def secant_update(
     h: ComplexArray,
     delta_drive: ComplexArray,
@@ -178,7 +186,7 @@ def secant_update(
     Returns the updated ``(n_lines, n_resp, n_drive)`` model.
     """
     d = np.asarray(delta_drive)
-    res = np.asarray(delta_response) - np.einsum("frd,fd->fr", h, d)
+    res = unpredicted(h, d, delta_response)
     a = d[:, :, None] * d.conj()[:, None, :]            # (L, nd, nd) = dD dD^H
     b = res[:, :, None] * d.conj()[:, None, :]          # (L, nr, nd) = res dD^H
     dh = pooled_solve(a, b, half_width=half_width, regularisation=regularisation)
@@ -214,7 +222,7 @@ def prediction_error(
 
     Returns ``(n_resp,)``.
     """
-    miss = np.asarray(delta_response) - np.einsum("frd,fd->fr", h, np.asarray(delta_drive))
+    miss = unpredicted(h, delta_drive, delta_response)
     w = np.ones(miss.shape[0]) if weights is None else np.asarray(weights, dtype=float)
     num = np.sqrt(np.sum(w[:, None] * np.abs(miss) ** 2, axis=0))
     den = np.sqrt(np.sum(w[:, None] * np.abs(np.asarray(delta_response)) ** 2, axis=0))
