@@ -431,9 +431,10 @@ def next_trust(trust: float, *, base: float, predicted: float, realised: float) 
     twin being the model): ``base`` is the worst DOF over its tolerance of the play the
     correction was solved from, ``predicted`` the twin's for the corrected drive, and
     ``realised`` the rig's. Halved when the rig realised less than
-    :data:`TRUST_SHRINK_BELOW` of the promised improvement (or got worse), grown 1.5x (to at
-    most :data:`~shakerlab.twr.options.TWIN_TRUST_MAX`) when it realised more than :data:`TRUST_GROW_ABOVE`; unchanged
-    when nothing was promised (the twin found no improvement, or made no prediction: NaN)."""
+    :data:`TRUST_SHRINK_BELOW` of the promised improvement (or got worse), grown 1.5x (to
+    at most :data:`~shakerlab.twr.options.TWIN_TRUST_MAX`) when it realised more than
+    :data:`TRUST_GROW_ABOVE`; unchanged when nothing was promised (the twin found no
+    improvement, or made no prediction: NaN)."""
     promised = base - predicted
     if not promised > 0:
         return trust
