@@ -201,6 +201,15 @@ def test_cli_names_a_bad_twin_search(capsys):
     assert "--twin-search takes a whole number of offline plays, not 'some'" in capsys.readouterr().err
 
 
+def test_cli_names_a_bad_twin_plays(capsys):
+    from shakerlab.cli import main
+
+    for args in (["replicate", "--backend", "model"], ["bench", "--only", "robustness"]):
+        with pytest.raises(SystemExit):
+            main([*args, "--twin-plays", "0"])
+        assert "--twin-plays must be at least 1, got 0" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(("command", "value", "message"), [
     ("replicate", "0", "--twin-trust must lie in (0, 0.9], got 0"),
     ("identify", "1.5", "--twin-trust must lie in (0, 0.9], got 1.5"),

@@ -529,16 +529,17 @@ def plan(*, quick: bool, out: Path, seed: int = 13) -> _Plan:
 
 
 def bench_robustness(quick: bool = False, *, out: Path | None = None, seed: int = 13, jobs: int = 1,
-                     first_drive: str = "inverse", twin_corrections: int = 0, twin_search: int | None = None,
-                     twin_trust: float | None = None, **kw: Any) -> dict[str, Any]:
+                     first_drive: str = "inverse", twin_corrections: int = 0, twin_plays: int | None = None,
+                     twin_search: int | None = None, twin_trust: float | None = None,
+                     **kw: Any) -> dict[str, Any]:
     """``shakerlab bench --only robustness [--seed N] [--jobs N] [--first-drive twin]``: the
     distribution over the family (module docstring); ``seed`` draws the Latin-hypercube rig
     variants (:func:`plan`), ``jobs`` runs that many cases at once in worker processes (every
     case is seeded on its own, so the numbers do not depend on it); ``first_drive="twin"``
     makes every case's first drive on a twin calibrated from the base rig file
     (:func:`run_case`), ``twin_corrections`` > 0 every correction too (and implies it), with
-    ``twin_search`` band-search plays each and the twin's starting trust ``twin_trust``
-    (None: the options' defaults)."""
+    ``twin_search`` band-search plays each and the twin's starting trust ``twin_trust``;
+    ``twin_plays`` the first drive's offline iterations (None: the options' defaults)."""
     from concurrent.futures import ProcessPoolExecutor
 
     if jobs < 1:
@@ -556,6 +557,8 @@ def bench_robustness(quick: bool = False, *, out: Path | None = None, seed: int 
                 kw["options"]["twin_trust"] = twin_trust
         if first_drive != "inverse":
             kw["options"] = {**kw.get("options", {}), "first_drive": first_drive}
+            if twin_plays is not None:
+                kw["options"]["twin_plays"] = twin_plays
         if jobs == 1:
             results = (run_case(v, t, **kw) for v, t in args)
             cases = _reported(results, len(args))

@@ -45,6 +45,9 @@ def register(sub: Any) -> None:
     p.add_argument("--first-drive", choices=("inverse", "twin"), dest="first_drive",
                    help="robustness: the engine's first drive, the model's inverse (default) or iterated "
                         "offline on a twin calibrated from the base rig file (shakerlab.twr.twin)")
+    p.add_argument("--twin-plays", type=count_type("--twin-plays", "offline plays"), metavar="N", dest="twin_plays",
+                   help="robustness, with --first-drive twin: offline iterations on the twin for the first drive "
+                        "(default 12)")
     p.add_argument("--twin-corrections", type=count_type("--twin-corrections", "offline plays"), metavar="N",
                    dest="twin_corrections",
                    help="robustness: solve every correction on the twin too, with N offline plays (implies "
@@ -110,7 +113,8 @@ def bench_command(args: argparse.Namespace) -> int:
             func = getattr(importlib.import_module(module_name), func_name)
             kw: dict[str, Any] = {"quick": args.quick}
             params = inspect.signature(func).parameters
-            for key in ("seed", "jobs", "first_drive", "twin_corrections", "twin_search", "twin_trust"):
+            for key in ("seed", "jobs", "first_drive", "twin_plays", "twin_corrections", "twin_search",
+                        "twin_trust"):
                 if getattr(args, key) is not None and key in params:
                     kw[key] = getattr(args, key)
             sections[area] = _normalise(func(**kw))

@@ -82,6 +82,9 @@ def _add_iteration_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--first-drive", choices=("inverse", "twin"), default=None, dest="first_drive",
                    help="the first drive: the model's inverse (default), or iterated offline on the rig file's "
                         "simulator calibrated to the identification's records (about 2 min of computing)")
+    p.add_argument("--twin-plays", type=count_type("--twin-plays", "offline plays"), default=None, metavar="N",
+                   dest="twin_plays",
+                   help="with --first-drive twin: offline iterations on the twin for the first drive (default 12)")
     p.add_argument("--twin-corrections", type=count_type("--twin-corrections", "offline plays"), default=None, metavar="N", dest="twin_corrections",
                    help="with --first-drive twin: solve every correction on the twin too, N offline plays each")
     p.add_argument("--twin-search", type=count_type("--twin-search", "offline plays", minimum=0), default=None, metavar="N",
@@ -115,6 +118,8 @@ def _options(args: argparse.Namespace) -> Any:
         extra["band"] = tuple(args.band)
     if getattr(args, "first_drive", None):
         extra["first_drive"] = args.first_drive
+    if getattr(args, "twin_plays", None):
+        extra["twin_plays"] = args.twin_plays
     if getattr(args, "twin_corrections", None):
         extra["twin_corrections"] = args.twin_corrections
     if getattr(args, "twin_search", None) is not None:
