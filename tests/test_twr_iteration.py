@@ -115,6 +115,37 @@ def test_periodic_target_is_exact_after_one_play() -> None:
     assert first.drive.n_samples == n + 2 * int(rep.options.pad * FS)
 
 
+def test_a_trial_play_leaves_the_iteration_alone() -> None:
+    """``trial`` and ``corrected``, the offline plays the twin's search is made of: on a linear
+    plant with its exact FRF, the zero drive's error corrected at gain 1 is the target
+    exactly (eq. 7.1 with the true inverse); neither touches the iteration's history, whose
+    first play of the same drive then shows the same error; a drive beyond the envelope
+    is refused, not played."""
+    n = 16384
+    rng = np.random.default_rng(3)
+    spec = np.zeros((n // 2 + 1, 6), complex)
+    spec[1:400] = np.exp(2j * np.pi * rng.random((399, 6)))
+    x = np.fft.irfft(spec, n, axis=0)
+    target = TimeHistory(x / x.std(axis=0) * LEVELS * 0.2, FS, list(DOF_NAMES))
+    plant = LinearPlant(RIG).open()
+    rep = Replication(RIG, plant, target, **_quiet(space="sensor", periodic=True, pad=4.0, gain=1.0,
+                                                 stop=StopCriteria(tolerance=1e-9, max_iterations=1)))
+    rep.use_model(plant.frf(np.fft.rfftfreq(n, 1 / FS)[1:]))
+    zero = np.zeros((rep.n_record, 6))
+    played = rep.trial(zero)
+    assert played is not None
+    ind0, error = played
+    assert ind0.worst_rms_ratio == pytest.approx(1.0, rel=1e-9)      # no drive: the whole target
+    drive = rep.corrected(zero, error, gain=1.0)
+    again = rep.trial(drive)
+    assert again is not None and again[0].worst_rms_ratio < 1e-8
+    assert rep.last_indicators is None
+    assert rep.trial(50.0 * drive) is None                # beyond the stroke: refused
+    first = next(rep.iterate())
+    assert first.indicators.worst_rms_ratio == pytest.approx(again[0].worst_rms_ratio, rel=1e-6, abs=1e-12)
+    assert rep.last_indicators is first.indicators
+
+
 def test_dof_space_converges_through_the_inverse_kinematics() -> None:
     plant = LinearPlant(RIG).open()
     rep = Replication(RIG, plant, _target(32768), **_quiet(
