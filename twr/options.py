@@ -189,7 +189,10 @@ class ReplicationOptions:
             calibrated to the identification's records (:mod:`shakerlab.twr.twin`) and
             the first drive is the best of ``twin_plays`` offline iterations on it; a twin
             the fit could not bring to the rig falls back to the inverse.
-        twin_plays: offline plays on the twin for the first drive.
+        twin_plays: offline plays on the twin for the first drive (24: at 12 the seed-14
+            family's offline iterations were still contracting, 0.8-0.9x per play; on the
+            seed-16 family 24 gave a first play of median 0.20 instead of 0.22, p90 1.91
+            instead of 2.40, and 15 of 28 cases within tolerance instead of 13).
         twin_corrections: offline plays on the twin for every later correction (0: the
             engine's own correction); each correction is then solved on the twin with the
             rig's last error added to the target (:func:`~shakerlab.twr.twin.twin_correction`).
@@ -228,7 +231,7 @@ class ReplicationOptions:
     setpoint_shaping: int = 2
     identification: IdentificationOptions = field(default_factory=IdentificationOptions)
     first_drive: str = "inverse"
-    twin_plays: int = 12
+    twin_plays: int = 24
     twin_corrections: int = 0
     twin_gain: float = 0.15
     twin_search: int = 20

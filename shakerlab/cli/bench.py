@@ -47,7 +47,7 @@ def register(sub: Any) -> None:
                         "offline on a twin calibrated from the base rig file (shakerlab.twr.twin)")
     p.add_argument("--twin-plays", type=count_type("--twin-plays", "offline plays"), metavar="N", dest="twin_plays",
                    help="robustness, with --first-drive twin: offline iterations on the twin for the first drive "
-                        "(default 12)")
+                        "(default 24)")
     p.add_argument("--twin-corrections", type=count_type("--twin-corrections", "offline plays"), metavar="N",
                    dest="twin_corrections",
                    help="robustness: solve every correction on the twin too, with N offline plays (implies "

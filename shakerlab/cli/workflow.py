@@ -84,7 +84,7 @@ def _add_iteration_arguments(p: argparse.ArgumentParser) -> None:
                         "simulator calibrated to the identification's records (about 2 min of computing)")
     p.add_argument("--twin-plays", type=count_type("--twin-plays", "offline plays"), default=None, metavar="N",
                    dest="twin_plays",
-                   help="with --first-drive twin: offline iterations on the twin for the first drive (default 12)")
+                   help="with --first-drive twin: offline iterations on the twin for the first drive (default 24)")
     p.add_argument("--twin-corrections", type=count_type("--twin-corrections", "offline plays"), default=None, metavar="N", dest="twin_corrections",
                    help="with --first-drive twin: solve every correction on the twin too, N offline plays each")
     p.add_argument("--twin-search", type=count_type("--twin-search", "offline plays", minimum=0), default=None, metavar="N",
