@@ -417,7 +417,7 @@ class Replication:
             return None
         self._ensure_armed()
         response = self.backend.play(self._leg_history(legs))
-        sensors = np.column_stack([response.column(n) for n in self.rig.response_names])
+        sensors = self._sensors(response)
         return self._indicators(sensors), self._error(sensors)[0]
 
     @property
@@ -724,6 +724,10 @@ class Replication:
         rec = r_span if self.options.periodic else r
         return self._pad(e_span), rec
 
+    def _sensors(self, response: TimeHistory) -> FloatArray:
+        """``(n_samples, n_sensors)``: a played response's sensor columns in the rig's order."""
+        return np.column_stack([response.column(n) for n in self.rig.response_names])
+
     def _indicators(self, sensors: FloatArray) -> Indicators:
         span = sensors[self.span]
         resp = span if self.target_kind == "sensor" else self.space.convert(span, "sensor", "dof")
@@ -735,7 +739,7 @@ class Replication:
 
     def _absorb(self, drive: FloatArray, response: TimeHistory) -> tuple[Indicators, bool]:
         """Book-keeping after a play: indicators, best drive, model update. Returns (ind, best)."""
-        sensors = np.column_stack([response.column(n) for n in self.rig.response_names])
+        sensors = self._sensors(response)
         ind = self._indicators(sensors)
         error, r_space = self._error(sensors)
         overall = ind.overall_rms_ratio
@@ -1001,13 +1005,13 @@ class Replication:
         t1 = time.perf_counter()
         response = self.backend.play(drive)
         play_time = time.perf_counter() - t1
-        sensors = np.column_stack([response.column(n) for n in self.rig.response_names])
+        sensors = self._sensors(response)
         return Verification(drive=drive, response=response, indicators=self._indicators(sensors),
                             best_iteration=self._best[1], play_time=play_time)
 
     def response_in_target_channels(self, response: TimeHistory) -> TimeHistory:
         """The target span of a played response, in the target's channels."""
-        sensors = np.column_stack([response.column(n) for n in self.rig.response_names])[self.span]
+        sensors = self._sensors(response)[self.span]
         data = sensors if self.target_kind == "sensor" else self.space.convert(sensors, "sensor", "dof")
         return self._history_of(data, self._target_names, self._target_units)
 
